@@ -11,6 +11,12 @@ use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
+// The extension's own allocations (every estimate's sorted columns and strips) go through
+// mimalloc, which keeps freed pages: glibc returned them to the system and faulted them
+// in again on every estimate.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn to_py(e: KnnmiError) -> PyErr {
     PyValueError::new_err(e.to_string())
 }

@@ -3,10 +3,11 @@
 //! (c) time-delay MI D_i(d) = I(X_{i,t−d}; R_t) within episodes, (d) redundancy I(X_i; X_j).
 
 use crate::error::{KnnmiError, Result};
-use crate::ksg::{mi_prepared, MiOptions};
+use crate::ksg::MiOptions;
 use crate::matrix::{check_finite_columns, standardize, Matrix};
 use crate::pair::{mi_pair, Column};
 use crate::parallel;
+use crate::triple::mi_two_one;
 
 /// Validated inputs of the conditions: X (N × d), R (N), options.
 pub(crate) fn check_xr(x: &Matrix, r: &[f64], opts: &MiOptions) -> Result<()> {
@@ -88,16 +89,20 @@ pub(crate) fn change_rate_unchecked(
     reference: usize,
     opts: &MiOptions,
 ) -> Vec<f64> {
-    let rs = vec![prep(r, opts.normalize)];
-    let xr = prep(x.column(reference), opts.normalize);
-    let base = mi_prepared(std::slice::from_ref(&xr), &rs, opts.k, opts.algorithm);
+    let rc = Column::new(prep(r, opts.normalize));
+    let xr = Column::new(prep(x.column(reference), opts.normalize));
+    let base = mi_pair(&xr, &rc, opts.k, opts.algorithm);
     parallel::map_range(x.ncols(), |j| {
         if j == reference {
+            return 0.0;
+        }
+        let xj = Column::new(prep(x.column(j), opts.normalize));
+        let joint = if xr.constant && xj.constant || rc.constant {
             0.0
         } else {
-            let pair = [xr.clone(), prep(x.column(j), opts.normalize)];
-            mi_prepared(&pair, &rs, opts.k, opts.algorithm) - base
-        }
+            mi_two_one(&xr, &xj, &rc, opts.k, opts.algorithm)
+        };
+        joint - base
     })
 }
 

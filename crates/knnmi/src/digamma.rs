@@ -1,5 +1,7 @@
 //! The digamma function at the integers, as KSG needs it.
 
+use std::sync::{Arc, Mutex};
+
 /// Euler–Mascheroni constant.
 pub const EULER_GAMMA: f64 = 0.577_215_664_901_532_9;
 
@@ -42,6 +44,22 @@ impl DigammaTable {
         DigammaTable { values }
     }
 
+    /// A process-wide table covering ψ(1) … ψ(max) at least, built once and grown when a
+    /// larger one is needed (every estimate needs one; building it is a division per
+    /// sample). Entries do not depend on the table's size, so results are unchanged.
+    pub fn shared(max: usize) -> Arc<DigammaTable> {
+        static SHARED: Mutex<Option<Arc<DigammaTable>>> = Mutex::new(None);
+        let mut cached = SHARED.lock().unwrap_or_else(|e| e.into_inner());
+        match cached.as_ref() {
+            Some(t) if t.values.len() > max => t.clone(),
+            _ => {
+                let t = Arc::new(DigammaTable::new(max));
+                *cached = Some(t.clone());
+                t
+            }
+        }
+    }
+
     /// ψ(n).
     #[inline]
     pub fn get(&self, n: usize) -> f64 {
@@ -60,6 +78,12 @@ mod tests {
         let t = DigammaTable::new(5000);
         for n in [1usize, 2, 3, 11, 100, 1023, 1024, 1025, 4999] {
             assert!((t.get(n) - digamma_int(n)).abs() < 1e-12, "n = {n}");
+        }
+        // a shared table of any size holds the very same entries
+        let (small, large) = (DigammaTable::shared(300), DigammaTable::shared(7000));
+        assert!(small.values.len() > 300 && large.values.len() > 7000);
+        for n in [1usize, 299, 1024, 4999] {
+            assert_eq!(large.get(n).to_bits(), t.get(n).to_bits());
         }
         // ψ(100) from tables
         assert!((digamma_int(100) - 4.600_161_852_738_087).abs() < 1e-12);

@@ -21,6 +21,7 @@ use crate::matrix::{check_finite_columns, is_constant, standardize, Matrix};
 use crate::pair::{mi_pair, Column};
 use crate::parallel::{self, par_map_points};
 use crate::search::{max_norm, KdTree, Marginal};
+use crate::triple::mi_two_one;
 
 /// Which KSG estimator.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -142,13 +143,21 @@ pub(crate) fn mi_prepared(xs: &[Vec<f64>], ys: &[Vec<f64>], k: usize, algorithm:
     if all_constant(xs) || all_constant(ys) {
         return 0.0;
     }
-    if xs.len() == 1 && ys.len() == 1 {
-        return mi_pair(
-            &Column::new(xs[0].clone()),
-            &Column::new(ys[0].clone()),
-            k,
-            algorithm,
-        );
+    let column = |c: &Vec<f64>| Column::new(c.clone());
+    match (xs.len(), ys.len()) {
+        (1, 1) => return mi_pair(&column(&xs[0]), &column(&ys[0]), k, algorithm),
+        // the estimator is symmetric in X and Y
+        (2, 1) | (1, 2) => {
+            let (two, one) = if xs.len() == 2 { (xs, ys) } else { (ys, xs) };
+            return mi_two_one(
+                &column(&two[0]),
+                &column(&two[1]),
+                &column(&one[0]),
+                k,
+                algorithm,
+            );
+        }
+        _ => {}
     }
     let n = xs[0].len();
     let (dx, dy) = (xs.len(), ys.len());
@@ -158,7 +167,7 @@ pub(crate) fn mi_prepared(xs: &[Vec<f64>], ys: &[Vec<f64>], k: usize, algorithm:
     let tree = KdTree::new(&joint, dim);
     let mx = Marginal::new(&xp, dx);
     let my = Marginal::new(&yp, dy);
-    let psi = DigammaTable::new(n + 1);
+    let psi = DigammaTable::shared(n + 1);
     let terms = par_map_points(n, |i, scratch| {
         let p = &joint[i * dim..(i + 1) * dim];
         let (qx, qy) = (&p[..dx], &p[dx..]);
@@ -253,7 +262,7 @@ pub(crate) fn cmi_prepared(xs: &[Vec<f64>], ys: &[Vec<f64>], zs: &[Vec<f64>], k:
         Marginal::new(&yz, dyz),
         Marginal::new(&zp, dz),
     );
-    let psi = DigammaTable::new(n + 1);
+    let psi = DigammaTable::shared(n + 1);
     let terms = par_map_points(n, |i, scratch| {
         let p = &joint[i * dim..(i + 1) * dim];
         tree.knn(p, k, i, scratch);
@@ -291,7 +300,7 @@ pub mod reference {
         let n = xs[0].len();
         let dx = xs.len();
         let (joint, dim) = interleave(&[xs, ys]);
-        let psi = DigammaTable::new(n + 1);
+        let psi = DigammaTable::shared(n + 1);
         let pt = |i: usize| &joint[i * dim..(i + 1) * dim];
         let mut total = 0.0;
         for i in 0..n {

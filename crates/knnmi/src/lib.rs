@@ -25,6 +25,7 @@ pub mod parallel;
 pub mod permutation;
 pub mod search;
 pub mod select;
+pub mod triple;
 
 pub use conditions::{change_rate, delay_mi, redundancy, relevance, ChangeRate};
 pub use error::{KnnmiError, Result};

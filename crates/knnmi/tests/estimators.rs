@@ -41,6 +41,55 @@ fn equals_brute_force_on_tie_free_data() {
 }
 
 #[test]
+fn algorithm_1_equals_brute_force_on_tied_and_discrete_data() {
+    // algorithm 1 is unambiguous under ties (the k-th distance and the counts are values,
+    // whichever neighbours attain them), so every path must match the reference exactly
+    let mut rng = Normal::new(12);
+    let n = 300;
+    let coarse = |rng: &mut Normal| -> Vec<f64> {
+        (0..n).map(|_| (rng.sample() * 3.0).round() / 3.0).collect()
+    };
+    let binary = |rng: &mut Normal| -> Vec<f64> {
+        (0..n)
+            .map(|_| if rng.uniform() < 0.3 { 1.0 } else { 0.0 })
+            .collect()
+    };
+    for &(dx, dy) in &[(1usize, 1usize), (2, 1), (1, 2), (2, 2)] {
+        for case in 0..3 {
+            let col = |j: usize, rng: &mut Normal| match (case, j % 2) {
+                (0, _) => coarse(rng),
+                (1, 0) => binary(rng),
+                (1, _) => coarse(rng),
+                _ => {
+                    // continuous with blocks of exact duplicate points
+                    let mut v = rng.vec(n);
+                    for i in (0..n).step_by(7) {
+                        let first = v[i];
+                        v[i + 1..(i + 4).min(n)].fill(first);
+                    }
+                    v
+                }
+            };
+            let xs: Vec<Vec<f64>> = (0..dx).map(|j| col(j, &mut rng)).collect();
+            let ys: Vec<Vec<f64>> = (0..dy).map(|j| col(j + 1, &mut rng)).collect();
+            for k in [1usize, 3, 5] {
+                let opts = MiOptions {
+                    k,
+                    normalize: false,
+                    ..MiOptions::default()
+                };
+                let fast = mutual_info(&m(xs.clone()), &m(ys.clone()), &opts).unwrap();
+                let brute = mutual_info_brute(&xs, &ys, k, Algorithm::Ksg1);
+                assert!(
+                    (fast - brute).abs() < 1e-12,
+                    "dx={dx} dy={dy} case={case} k={k}: {fast} vs {brute}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
 fn gaussian_closed_form() {
     let n = 10_000;
     let mut rng = Normal::new(3);
@@ -132,6 +181,7 @@ fn one_thread_and_many_threads_identical() {
     let n = 5000;
     let x = rng.vec(n);
     let y = correlated(&x, 0.4, &mut rng);
+    let w = rng.vec(n);
     let mut results = Vec::new();
     for threads in [Some(1), Some(2), Some(4), None] {
         for alg in [Algorithm::Ksg1, Algorithm::Ksg2] {
@@ -141,9 +191,12 @@ fn one_thread_and_many_threads_identical() {
                 ..MiOptions::default()
             };
             results.push(mutual_info(&m(vec![x.clone()]), &m(vec![y.clone()]), &opts).unwrap());
+            // the two-and-one path of the change-rate condition
+            let xw = m(vec![x.clone(), w.clone()]);
+            results.push(mutual_info(&xw, &m(vec![y.clone()]), &opts).unwrap());
         }
     }
-    for pair in results.chunks(2).collect::<Vec<_>>().windows(2) {
+    for pair in results.chunks(4).collect::<Vec<_>>().windows(2) {
         assert_eq!(pair[0], pair[1]);
     }
 }
