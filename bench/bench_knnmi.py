@@ -17,8 +17,8 @@ from __future__ import annotations
 import argparse
 import os
 import platform
-import resource
 import subprocess
+import sys
 import time
 
 import numpy as np
@@ -181,14 +181,22 @@ def main() -> None:
             out(f"| {n_s:,} | {t1 * 1e3:.1f} ms | {ta * 1e3:.1f} ms | (not run) | |")
 
     out("\n## 4. Memory, 1-D pair at N = 1,000,000")
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    big = rng.normal(size=(2, 1_000_000))
-    mid = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    knnmi.mutual_info(big[0], big[1])
-    after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    # a fresh process: ru_maxrss is a lifetime peak, so earlier sections would hide it
+    probe = (
+        "import resource, numpy as np\n"
+        "from htssac import knnmi\n"
+        "big = np.random.default_rng(0).normal(size=(2, 1_000_000))\n"
+        "knnmi.mutual_info(big[0][:1000], big[1][:1000])\n"
+        "mid = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
+        "knnmi.mutual_info(big[0], big[1])\n"
+        "after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
+        "print(mid, after)\n"
+    )
+    res = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
+    mid, after = (int(v) for v in res.stdout.split())
     out(
-        f"peak RSS grew by {(after - mid) / 1024:.0f} MiB over the inputs ({(mid - before) / 1024:.0f} MiB): "
-        f"{(after - mid) * 1024 / 1e6:.0f} bytes per sample — linear in N·d"
+        f"peak RSS grew by {(after - mid) / 1024:.0f} MiB over the inputs and the imports "
+        f"({mid / 1024:.0f} MiB): {(after - mid) * 1024 / 1e6:.0f} bytes per sample — linear in N·d"
     )
 
     if args.markdown:

@@ -648,6 +648,20 @@ fn push_tails<const K: usize>(
     }
 }
 
+/// The first position at or after `at` whose y is ≥ `qy` in a y-sorted strip. Queries
+/// of equal-sized strips move about one position per query, so two branch-free steps
+/// come first and the loop (a mispredicted exit) only runs when they fall short.
+#[inline(always)]
+fn advance(pts: &[PairPoint], mut at: usize, qy: f64) -> usize {
+    for _ in 0..2 {
+        at += usize::from(at < pts.len() && pts[at.min(pts.len() - 1)].y < qy);
+    }
+    while at < pts.len() && pts[at].y < qy {
+        at += 1;
+    }
+    at
+}
+
 /// Queries whose own-strip windows are evaluated together, one per SIMD lane.
 const LANES: usize = 4;
 
@@ -689,12 +703,8 @@ fn strip_kth_distances<const K: usize>(
     let mut out = Vec::with_capacity(own.len());
     let mut finish = |p: usize, mut best: [f64; K], out: &mut Vec<Radii>| {
         let q = own[p];
-        while lp < left.len() && left[lp].y < q.y {
-            lp += 1;
-        }
-        while rp < right.len() && right[rp].y < q.y {
-            rp += 1;
-        }
+        lp = advance(left, lp, q.y);
+        rp = advance(right, rp, q.y);
         let (a, b) = (p.saturating_sub(WINDOW), (p + 1 + WINDOW).min(own.len()));
         push_tails(own, a, b, q.x, q.y, &mut best);
         let m = std::cell::Cell::new(best);
