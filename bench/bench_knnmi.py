@@ -181,16 +181,20 @@ def main() -> None:
             out(f"| {n_s:,} | {t1 * 1e3:.1f} ms | {ta * 1e3:.1f} ms | (not run) | |")
 
     out("\n## 4. Memory, 1-D pair at N = 1,000,000")
-    # a fresh process: ru_maxrss is a lifetime peak, so earlier sections would hide it
+    # a fresh process and its own peak (VmHWM, in kB): ru_maxrss is a lifetime peak that
+    # a forked child even inherits from this large process
     probe = (
-        "import resource, numpy as np\n"
+        "import numpy as np\n"
         "from htssac import knnmi\n"
+        "def hwm():\n"
+        "    for line in open('/proc/self/status'):\n"
+        "        if line.startswith('VmHWM:'):\n"
+        "            return int(line.split()[1])\n"
         "big = np.random.default_rng(0).normal(size=(2, 1_000_000))\n"
         "knnmi.mutual_info(big[0][:1000], big[1][:1000])\n"
-        "mid = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
+        "mid = hwm()\n"
         "knnmi.mutual_info(big[0], big[1])\n"
-        "after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
-        "print(mid, after)\n"
+        "print(mid, hwm())\n"
     )
     res = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
     mid, after = (int(v) for v in res.stdout.split())

@@ -1,5 +1,10 @@
 //! Criterion benchmarks of the KSG estimators and the whole selection.
 
+// the allocator the `knnmi` binary and the Python extension ship with
+#[cfg(feature = "mimalloc")]
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use knnmi::{mutual_info, select, Matrix, MiOptions, SelectOptions};
 use rand::{Rng, SeedableRng};
@@ -36,6 +41,20 @@ fn bench_pair(c: &mut Criterion) {
     g.finish();
 }
 
+fn bench_two_and_one(c: &mut Criterion) {
+    // the change-rate estimate: I({X_r, X_j}; R)
+    let (x, y) = gaussian_pair(10_000, 0.6, 2);
+    let (w, _) = gaussian_pair(10_000, 0.0, 3);
+    let xw = Matrix::from_columns(vec![x.column(0).to_vec(), w.column(0).to_vec()]).unwrap();
+    let opts = MiOptions {
+        threads: Some(1),
+        ..MiOptions::default()
+    };
+    c.bench_function("mi_2d_1d_one_thread/10000", |b| {
+        b.iter(|| mutual_info(&xw, &y, &opts).unwrap())
+    });
+}
+
 fn bench_select(c: &mut Criterion) {
     let n = 10_000;
     let mut rng = rand::rngs::SmallRng::seed_from_u64(7);
@@ -55,5 +74,5 @@ fn bench_select(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench_pair, bench_select);
+criterion_group!(benches, bench_pair, bench_two_and_one, bench_select);
 criterion_main!(benches);
