@@ -134,8 +134,33 @@ pub fn mutual_info(x: &Matrix, y: &Matrix, opts: &MiOptions) -> Result<f64> {
     let xs = prepare(x, "x", opts.normalize)?;
     let ys = prepare(y, "y", opts.normalize)?;
     parallel::install(opts.threads, || {
-        Ok(mi_prepared(&xs, &ys, opts.k, opts.algorithm))
+        Ok(mi_owned(xs, ys, opts.k, opts.algorithm))
     })
+}
+
+/// [`mi_prepared`] that hands its columns to the one-dimensional paths instead of copying
+/// them.
+fn mi_owned(mut xs: Vec<Vec<f64>>, mut ys: Vec<Vec<f64>>, k: usize, algorithm: Algorithm) -> f64 {
+    if all_constant(&xs) || all_constant(&ys) {
+        return 0.0;
+    }
+    if ys.len() == 2 && xs.len() == 1 {
+        // the estimator is symmetric in X and Y
+        std::mem::swap(&mut xs, &mut ys);
+    }
+    match (xs.len(), ys.len()) {
+        (1, 1) => mi_pair(
+            &Column::new(xs.remove(0)),
+            &Column::new(ys.remove(0)),
+            k,
+            algorithm,
+        ),
+        (2, 1) => {
+            let (b, a) = (Column::new(xs.remove(1)), Column::new(xs.remove(0)));
+            mi_two_one(&a, &b, &Column::new(ys.remove(0)), k, algorithm)
+        }
+        _ => mi_prepared(&xs, &ys, k, algorithm),
+    }
 }
 
 /// I(X; Y) on prepared (validated, standardised) columns. Callers guarantee N > k ≥ 1.
