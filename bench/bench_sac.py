@@ -9,6 +9,9 @@ tau 0.005), learning rate 3e-4, the same torch thread count.  Two figures per li
   environment stepping + action selection + replay + one update per step;
 * updates/s: the bare gradient-update loop on a filled buffer.
 
+Both libraries run under the same glibc malloc settings, the ones htssac's trainer sets
+process-wide (``htssac.training.loop.keep_freed_memory``); they are set first thing.
+
 Usage::
 
     OMP_NUM_THREADS=1 PYTHONPATH=python python bench/bench_sac.py --steps 3000
@@ -143,14 +146,19 @@ def main() -> None:
     args = parser.parse_args()
 
     import htssac  # noqa: F401  (registers the Laikago env)
+    from htssac.training.loop import keep_freed_memory
 
     torch.set_num_threads(args.threads)
+    # htssac's train() sets glibc's malloc thresholds process-wide; setting them before
+    # anything runs puts both libraries under the same allocator settings all run long
+    malloc_tuned = keep_freed_memory()
     machine = {
         "cpu": _cpu_name(),
         "cores": os.cpu_count(),
         "torch_threads": args.threads,
         "python": platform.python_version(),
         "torch": torch.__version__,
+        "malloc_tuned": malloc_tuned,
     }
     print(json.dumps(machine))
     results = []

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -172,6 +174,115 @@ def test_sac_target_is_polyak_average():
         t0, agent.critic_target.parameters(), agent.critic.parameters(), strict=True
     ):
         torch.testing.assert_close(t_new, 0.9 * t_old + 0.1 * p)
+
+
+def test_sac_log_prob_is_the_tanh_gaussian_density():
+    """The folded log-probability equals the change-of-variables formula term by term."""
+    layout = HistoryLayout.uniform(NAMES, 1)
+    agent = SAC(layout, 2, np.array([-2.0, 0.0]), np.array([2.0, 0.5]), hidden_sizes=(16,))
+    obs = 3 * torch.randn(200, layout.width)
+    torch.manual_seed(4)
+    a, logp = agent.actor.sample(obs)
+    torch.manual_seed(4)
+    mean, log_std = agent.actor(obs)
+    u = mean + log_std.exp() * torch.randn_like(mean)
+    scale, bias = agent.actor.action_scale, agent.actor.action_bias
+    ref = torch.distributions.Normal(mean, log_std.exp()).log_prob(u)
+    ref = (ref - torch.log(scale * (1 - torch.tanh(u) ** 2) + 1e-12)).sum(-1)
+    ok = torch.tanh(u).abs().max(-1).values < 0.999  # the reference loses digits near ±1
+    torch.testing.assert_close(a, torch.tanh(u) * scale + bias)
+    torch.testing.assert_close(logp[ok], ref[ok], rtol=1e-4, atol=1e-4)
+
+
+@pytest.mark.parametrize("cls", [SAC, TD3])
+def test_fast_adam_step_is_bit_identical_to_optimizer_step(cls):
+    layout = HistoryLayout(NAMES, (3, 1, 2, 1))
+    torch.manual_seed(0)
+    agent = cls(layout, 2, -np.ones(2), np.ones(2), hidden_sizes=(32, 32))
+    ref = copy.deepcopy(agent)
+
+    def plain_step(opt):
+        opt.step()
+        opt.zero_grad(set_to_none=True)
+
+    ref._step = plain_step
+    b = _batch(layout)
+    for _ in range(4):
+        rng = torch.get_rng_state()
+        agent.update(b)
+        torch.set_rng_state(rng)
+        ref.update(b)
+    for name, module in agent.modules().items():
+        for p, q in zip(module.parameters(), ref.modules()[name].parameters(), strict=True):
+            assert torch.equal(p, q), name
+            assert p.grad is None
+    for name, opt in agent.optimizers().items():
+        state, ref_state = opt.state_dict()["state"], ref.optimizers()[name].state_dict()["state"]
+        for k in state:
+            for key in ("step", "exp_avg", "exp_avg_sq"):
+                assert torch.equal(state[k][key], ref_state[k][key]), (name, k, key)
+
+
+def test_update_leaves_denormals_enabled():
+    """FTZ/DAZ is on inside the update only: afterwards denormals compute as before."""
+    layout = HistoryLayout.uniform(NAMES, 1)
+    agent = SAC(layout, 2, -np.ones(2), np.ones(2), hidden_sizes=(16,))
+    tiny = torch.tensor([1e-39])  # a float32 denormal
+    before = float(tiny * 2.0)
+    agent.update(_batch(layout))
+    assert float(tiny * 2.0) == before
+
+
+@pytest.mark.parametrize("hidden", [(32, 32), (16,)])
+def test_numpy_acting_matches_the_torch_policy(hidden):
+    from htssac.agents.sac import OffPolicyAgent
+
+    layout = HistoryLayout.uniform(NAMES, 1)
+    agent = SAC(layout, 2, np.array([-2.0, 0.0]), np.array([2.0, 0.5]), hidden_sizes=hidden)
+    x = np.random.default_rng(0).normal(size=layout.width).astype(np.float32)
+    for _ in range(2):  # before and after an update: the numpy views follow the parameters
+        for det in (True, False):
+            torch.manual_seed(1)
+            a = agent.act(x, det)
+            torch.manual_seed(1)
+            b = OffPolicyAgent.act(agent, x, det)
+            assert a.dtype == np.float32 and a.shape == (2,)
+            np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+        agent.update(_batch(layout))
+    clone = SAC(layout, 2, np.array([-2.0, 0.0]), np.array([2.0, 0.5]), hidden_sizes=hidden)
+    clone.load_state_dict(agent.state_dict())
+    np.testing.assert_allclose(clone.act(x, True), agent.act(x, True), rtol=1e-6)
+    grouped = SAC(HistoryLayout(NAMES, (3, 1, 2, 1)), 2, -np.ones(2), np.ones(2), (16,),
+                  encoder="grouped")  # fmt: skip
+    assert grouped.actor.act_numpy(np.zeros(grouped.actor.encoder.out_dim), True) is None
+
+
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+@pytest.mark.parametrize(("encoder", "lengths", "hidden"), [
+    ("flat", (1, 1, 1, 1), (32, 32)), ("flat", (1, 1, 1, 1), (16,)),
+    ("grouped", (3, 1, 2, 1), (16, 16, 16)),
+])  # fmt: skip
+def test_frozen_min_q_matches_autograd(encoder, lengths, hidden, precision):
+    """The per-row backward through the minimising critic equals autograd's."""
+    layout = HistoryLayout(NAMES, lengths)
+    critic = EnsembleCritic(layout, 3, hidden, 2, encoder).requires_grad_(False)
+    obs = torch.randn(300, layout.width)
+    act = torch.randn(300, 3, requires_grad=True)
+    w = torch.randn(300)
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
+        ref = critic(obs, act).min(0).values
+        g_ref = torch.autograd.grad((ref * w).sum(), act)[0]
+        q = critic.min_q(obs, act)
+        g = torch.autograd.grad((q * w).sum(), act)[0]
+    assert torch.equal(q, ref)
+    assert g.dtype == torch.float32
+    if precision == "fp32":
+        torch.testing.assert_close(g, g_ref, rtol=1e-5, atol=1e-6)
+    else:  # both bf16 products; the order of roundings differs (ours is the finer one)
+        torch.testing.assert_close(g, g_ref, rtol=0.05, atol=0.02 * float(g_ref.abs().max()))
+    critic.requires_grad_(True)  # a trainable critic takes the plain autograd path
+    q = critic.min_q(obs, act)
+    assert "MinBackward" in type(q.grad_fn).__name__
 
 
 def test_ppo_update_runs():

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+import numpy as np
 import torch
 from torch import nn
 from torch.nn import functional as F
@@ -43,7 +44,7 @@ class BatchedLinear(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if x.dim() == 2:
             # a shared (B, in) input is broadcast as a stride-0 view, not copied E times
-            x = x.unsqueeze(0).expand(self.ensemble, -1, -1)
+            x = x.expand(self.ensemble, *x.shape)
         return torch.baddbmm(self.bias, x, self.weight)
 
     def extra_repr(self) -> str:
@@ -144,6 +145,9 @@ def make_encoder(layout: HistoryLayout, kind: str = "flat") -> nn.Module:
 
 # ----- policy and value modules -----------------------------------------------------------
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
+_LOG_STD_MID, _LOG_STD_HALF = (LOG_STD_MAX + LOG_STD_MIN) / 2, (LOG_STD_MAX - LOG_STD_MIN) / 2
+# per action dimension: the Gaussian's −½ log 2π and the 2 log 2 of log(1 − tanh² u)
+_LOGP_CONST = -0.5 * math.log(2 * math.pi) - 2.0 * math.log(2.0)
 
 
 class _Scaled(nn.Module):
@@ -171,25 +175,80 @@ class SquashedGaussianActor(_Scaled):
         # .float(): under bf16 autocast the squashing and log-probabilities stay fp32
         mean, log_std = self.head(self.net(self.encoder(obs))).float().chunk(2, dim=-1)
         # smooth squashing of log std into its range keeps gradients alive at the bounds
-        log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (torch.tanh(log_std) + 1)
-        return mean, log_std
+        return mean, _LOG_STD_MID + _LOG_STD_HALF * torch.tanh(log_std)
 
     def sample(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Reparameterised action (env scale) and its log-probability ``(B,)``."""
         mean, log_std = self(obs)
-        std = log_std.exp()
         noise = torch.randn_like(mean)
-        u = mean + std * noise
-        a = torch.tanh(u)
-        # log N(u) − log|d tanh(u)/du|, the latter in the stable form 2(log2 − u − softplus(−2u))
-        logp = (-0.5 * noise.pow(2) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
-        logp = logp - (2.0 * (math.log(2.0) - u - F.softplus(-2.0 * u))).sum(-1)
-        logp = logp - torch.log(self.action_scale).sum()
-        return a * self.action_scale + self.action_bias, logp
+        u = torch.addcmul(mean, log_std.exp(), noise)
+        # log N(u) − log|d tanh(u)/du| − log scale, with log(1 − tanh² u) in the stable
+        # form 2 (log 2 − u − softplus(−2u)), i.e. per dimension
+        # 2 (u + softplus(−2u) − ¼ ε² − ½ log σ) plus constants, which are folded into one
+        t = torch.addcmul(u + F.softplus(-2.0 * u), noise, noise, value=-0.25)
+        logp = torch.sub(t, log_std, alpha=0.5).sum(-1).mul(2.0).sub_(self._logp_offset())
+        return torch.addcmul(self.action_bias, torch.tanh(u), self.action_scale), logp
 
     def deterministic(self, obs: torch.Tensor) -> torch.Tensor:
         mean, _ = self(obs)
-        return torch.tanh(mean) * self.action_scale + self.action_bias
+        return torch.addcmul(self.action_bias, torch.tanh(mean), self.action_scale)
+
+    def _logp_offset(self) -> float:
+        """``Σ log scale − dim(A)·const`` as a float, recomputed when the scale changes."""
+        s = self.action_scale
+        key = (s.data_ptr(), s._version)
+        cache = self.__dict__.get("_logp_cache")
+        if cache is None or cache[0] != key:
+            value = float(s.log().sum()) - s.numel() * _LOGP_CONST
+            cache = self.__dict__["_logp_cache"] = (key, value)
+        return cache[1]
+
+    def act_numpy(self, obs: np.ndarray, deterministic: bool) -> np.ndarray | None:
+        """One action for one observation vector, computed in numpy; ``None`` if unsupported.
+
+        Per environment step a torch forward at batch 1 is ~20 dispatched ops (75-95 µs
+        measured); the same products on numpy views of the weights take ~25 µs.  The views
+        share memory with the parameters, which the optimiser updates in place, so they
+        are always current; they are rebuilt when a parameter is re-allocated.  Only for a
+        flat encoder on CPU in fp32.  The noise comes from torch's generator, so the random
+        stream is the one the torch path would use.
+        """
+        params = self._np_params()
+        if params is None:
+            return None
+        layers, (w_head, b_head), scale, bias = params
+        h = np.asarray(obs, dtype=np.float32)
+        for w, b in layers:
+            h = w @ h
+            h += b
+            np.maximum(h, 0.0, out=h)
+        out = w_head @ h + b_head
+        mean = out[: len(scale)]
+        if not deterministic:
+            std = np.exp(_LOG_STD_MID + _LOG_STD_HALF * np.tanh(out[len(scale) :]))
+            mean = mean + std * torch.randn(len(scale)).numpy()
+        return np.tanh(mean) * scale + bias
+
+    def _np_params(self):
+        mods = list(self.net)
+        kinds = [type(m) for m in mods]
+        plain = kinds == [nn.Linear, nn.ReLU] * (len(mods) // 2)
+        if not (plain and isinstance(self.encoder, FlatEncoder)):
+            return None
+        linears = [*mods[::2], self.head]
+        tensors = [t for m in linears for t in (m.weight, m.bias)]
+        tensors += [self.action_scale, self.action_bias]
+        key = tuple(t.data_ptr() for t in tensors)
+        cache = self.__dict__.get("_np_cache")
+        if cache is not None and cache[0] == key:
+            return cache[1]
+        params = None
+        if all(t.device.type == "cpu" and t.dtype == torch.float32 for t in tensors):
+            arrays = [t.detach().numpy() for t in tensors]
+            pairs = list(zip(arrays[:-2:2], arrays[1:-2:2], strict=True))
+            params = (pairs[:-1], pairs[-1], arrays[-2], arrays[-1])
+        self.__dict__["_np_cache"] = (key, params)
+        return params
 
 
 class DeterministicActor(_Scaled):
@@ -222,6 +281,73 @@ class EnsembleCritic(nn.Module):
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
         return self.q(torch.cat([self.encoder(obs), act], dim=-1)).squeeze(-1).float()
+
+    def min_q(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        """``min_e Q_e(s, a)`` of shape ``(B,)``, the same values as ``self(obs, act).min(0)``.
+
+        When the trunk is frozen (no parameter requires a gradient, as in SAC's actor
+        loss) and a plain BatchedLinear/ReLU stack, the backward runs each row through its
+        minimising member only: the gradient of a min is zero for the other member, so
+        autograd's full backward spends half of its products on zeros.  That is one
+        256×256×256 product and half of two ReLU masks fewer per SAC update, which
+        measured 3% faster (Pendulum, interleaved A/B on the same state).
+        """
+        feat = self.encoder(obs)
+        layers = list(self.q)
+        kinds = [type(m) for m in layers]
+        plain = kinds == [BatchedLinear, nn.ReLU] * (len(layers) // 2) + [BatchedLinear]
+        params = [t for m in layers[::2] for t in (m.weight, m.bias)]
+        if not plain or any(p.requires_grad for p in params) or feat.requires_grad:
+            return self(obs, act).min(0).values
+        return _FrozenMinQ.apply(feat, act, *params)
+
+
+class _FrozenMinQ(torch.autograd.Function):
+    """``min_e`` of a frozen ensemble BatchedLinear/ReLU trunk on ``[feat, act]``, with the
+    gradient for ``act`` only, computed per row through the minimising member only."""
+
+    @staticmethod
+    def forward(ctx, feat, act, *params):  # type: ignore[override]
+        x = torch.cat([feat, act], dim=-1)
+        h = x.expand(params[0].shape[0], *x.shape)
+        acts = []
+        for i in range(0, len(params), 2):
+            h = torch.baddbmm(params[i + 1], h, params[i])
+            if i + 2 < len(params):
+                h = h.relu_()
+                acts.append(h)
+        q, member = h.squeeze(-1).float().min(0)
+        ctx.save_for_backward(member, *acts, *params)
+        ctx.n_acts, ctx.feat_dim = len(acts), feat.shape[-1]
+        dev = x.device.type
+        ctx.amp = (torch.is_autocast_enabled(dev), torch.get_autocast_dtype(dev), dev)
+        return q
+
+    @staticmethod
+    def backward(ctx, g):  # type: ignore[override]
+        member, *rest = ctx.saved_tensors
+        acts, params = rest[: ctx.n_acts], rest[ctx.n_acts :]
+        weights = params[::2]
+        enabled, dtype, dev = ctx.amp
+        ga = None
+        with torch.autocast(dev, dtype=dtype, enabled=enabled):
+            for e in range(weights[0].shape[0]):
+                rows = (member == e).nonzero().squeeze(1)
+                if rows.numel() == 0:
+                    continue
+                d = g.index_select(0, rows).unsqueeze(1)  # (n_e, 1)
+                for j in range(len(weights) - 1, -1, -1):
+                    w = weights[j][e]  # (in, out)
+                    if j == 0:
+                        w = w[ctx.feat_dim :]
+                    d = d * w.t() if d.shape[1] == 1 else d.mm(w.t())
+                    if j > 0:
+                        h = acts[j - 1][e].index_select(0, rows)
+                        d = torch.ops.aten.threshold_backward(d, h, 0)
+                if ga is None:
+                    ga = g.new_zeros(g.shape[0], d.shape[1])
+                ga.index_copy_(0, rows, d.to(ga.dtype))
+        return (None, ga, *([None] * len(params)))
 
 
 class GaussianActorCritic(_Scaled):

@@ -11,12 +11,14 @@ One linear :meth:`SAC.update`, every equation once (CleanRL style):
 
 from __future__ import annotations
 
+import contextlib
 import copy
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 import torch
+from torch.nn import functional as F
 
 from htssac.layout import HistoryLayout
 
@@ -38,12 +40,12 @@ class OffPolicyAgent:
             raise ValueError(f"unknown precision {precision!r}; expected one of {PRECISIONS}")
         self.precision = precision
 
-    def _amp(self) -> torch.autocast:
+    def _amp(self) -> torch.autocast | contextlib.nullcontext:
         """bf16 autocast for the update's matmuls (AMX on recent Xeons, tensor cores on
         GPUs); weights, optimiser state, losses and log-probabilities stay fp32."""
-        return torch.autocast(
-            self.device.type, dtype=torch.bfloat16, enabled=self.precision == "bf16"
-        )
+        if self.precision != "bf16":
+            return contextlib.nullcontext()  # a disabled autocast still costs ~3 µs a use
+        return torch.autocast(self.device.type, dtype=torch.bfloat16)
 
     def _optim(self, params) -> torch.optim.Adam:
         # fused Adam (one kernel per tensor, CPU and CUDA since torch 2.4) measured ~10%
@@ -54,6 +56,77 @@ class OffPolicyAgent:
             return torch.optim.Adam(params, lr=self.lr, fused=True)
         except (RuntimeError, TypeError, ValueError):
             return torch.optim.Adam(params, lr=self.lr, foreach=True)
+
+    def _step(self, opt: torch.optim.Optimizer) -> None:
+        """``opt.step()``, then the gradients dropped (``zero_grad(set_to_none=True)``).
+
+        For a fused Adam this calls the fused kernel directly on the optimiser's own state:
+        ``Adam.step`` re-gathers parameters, gradients and state and regroups them by
+        device and dtype on every call, which measured ~90 µs per call here, as long as
+        the kernel itself.  Same kernel, same arguments, so bit-identical results; any
+        case it does not cover (first step, foreach Adam, missing gradients, tensor
+        hyper-parameters) goes through ``opt.step()``.
+        """
+        group = opt.param_groups[0]
+        params = group["params"]
+        state = opt.state
+        fast = (
+            len(opt.param_groups) == 1
+            and group.get("fused")
+            and not (group["amsgrad"] or group["maximize"] or group["weight_decay"])
+            and not group.get("decoupled_weight_decay")
+            and not isinstance(group["lr"], torch.Tensor)
+            and len(state) == len(params)
+        )
+        grads = [p.grad for p in params]
+        if fast and all(g is not None for g in grads):
+            # the state lists, rebuilt only when the state is (load_state_dict replaces it)
+            cache = self.__dict__.setdefault("_adam_lists", {}).get(id(opt))
+            if cache is None or cache[0] is not state:
+                st = [state[p] for p in params]
+                lists = tuple([s[k] for s in st] for k in ("step", "exp_avg", "exp_avg_sq"))
+                cache = self._adam_lists[id(opt)] = (state, lists)
+            steps, exp_avgs, exp_avg_sqs = cache[1]
+            beta1, beta2 = group["betas"]
+            torch._foreach_add_(steps, 1)
+            torch._fused_adam_(
+                params, grads, exp_avgs, exp_avg_sqs, [], steps, amsgrad=False,
+                lr=group["lr"], beta1=beta1, beta2=beta2, weight_decay=0.0, eps=group["eps"],
+                maximize=False, grad_scale=None, found_inf=None,
+            )  # fmt: skip
+        else:
+            opt.step()
+        for p in params:
+            p.grad = None
+
+    @staticmethod
+    def _requires_grad(params: list[torch.Tensor], flag: bool) -> None:
+        # a loop over the optimiser's parameter list: Module.requires_grad_ walks the
+        # module tree, ~35 µs per call measured (twice per update)
+        for p in params:
+            p.requires_grad_(flag)
+
+    def update(self, b: Batch) -> dict[str, torch.Tensor]:
+        """One gradient update on a sampled batch; returns the losses as 0-d tensors.
+
+        Runs with denormal floats flushed to zero (FTZ/DAZ), switched off again afterwards
+        (torch's default), so nothing outside the update is affected.  Adam's moment
+        estimates of weights that stop receiving gradients (dead ReLU units) decay
+        geometrically into the denormal range: 8-13% of the SAC Adam state after 1000
+        updates on Pendulum.  Arithmetic on denormals takes a slow microcode path on x86,
+        and the same training loop ran 25% slower per step without the flush (9.75 vs
+        7.79 ms).  A denormal (< 1.2e-38) changes nothing that matters here: Adam divides
+        by √v + ε with ε = 1e-8.
+        """
+        ftz = torch.set_flush_denormal(True)  # False where the CPU has no FTZ/DAZ
+        try:
+            return self._update(b)
+        finally:
+            if ftz:
+                torch.set_flush_denormal(False)
+
+    def _update(self, b: Batch) -> dict[str, torch.Tensor]:
+        raise NotImplementedError
 
     @torch.no_grad()
     def polyak_update(self) -> None:
@@ -141,6 +214,11 @@ class SAC(OffPolicyAgent):
         self.actor_opt = self._optim(params)
         self._targets = [(list(self.critic_target.parameters()), list(self.critic.parameters()))]
 
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        """Action for one flat history vector (environment scale)."""
+        a = self.actor.act_numpy(obs, deterministic) if np.ndim(obs) == 1 else None
+        return super().act(obs, deterministic) if a is None else a
+
     def _act(self, x: torch.Tensor, deterministic: bool) -> torch.Tensor:
         return self.actor.deterministic(x) if deterministic else self.actor.sample(x)[0]
 
@@ -148,33 +226,33 @@ class SAC(OffPolicyAgent):
     def alpha(self) -> float:
         return float(self.log_alpha.detach().exp())
 
-    def update(self, b: Batch) -> dict[str, torch.Tensor]:
+    def _update(self, b: Batch) -> dict[str, torch.Tensor]:
         """One gradient step on critics, actor and temperature, then Polyak."""
         alpha = self.log_alpha.detach().exp()
         with torch.no_grad(), self._amp():
             a2, logp2 = self.actor.sample(b.next_obs)
-            q_next = self.critic_target(b.next_obs, a2).min(0).values - alpha * logp2
-            y = b.rew + self.gamma * (1.0 - b.terminated) * q_next
+            q_next = self.critic_target(b.next_obs, a2).min(0).values
+            q_next = torch.addcmul(q_next, alpha, logp2, value=-1.0)
+            y = torch.addcmul(b.rew, 1.0 - b.terminated, q_next, value=self.gamma)
         with self._amp():
             q = self.critic(b.obs, b.act)  # (2, B)
-        q_loss = (q - y).pow(2).mean(1).sum()
-        self.critic_opt.zero_grad(set_to_none=True)
+        q_loss = F.mse_loss(q, y.expand_as(q)) * q.shape[0]  # Σ_i mean (Q_i − y)²
         q_loss.backward()
-        self.critic_opt.step()
+        self._step(self.critic_opt)
 
         # freezing the critic (a few tensors) skips its weight gradients in the actor pass
-        self.critic.requires_grad_(False)
+        critic_params = self.critic_opt.param_groups[0]["params"]
+        self._requires_grad(critic_params, False)
         with self._amp():
             a, logp = self.actor.sample(b.obs)
-            q_pi = self.critic(b.obs, a).min(0).values
-        self.critic.requires_grad_(True)
+            q_pi = self.critic.min_q(b.obs, a)
+        self._requires_grad(critic_params, True)
         pi_loss = (alpha * logp - q_pi).mean()
         loss = pi_loss
         if self.auto_entropy:
             loss = loss - (self.log_alpha * (logp.detach() + self.target_entropy)).mean()
-        self.actor_opt.zero_grad(set_to_none=True)
         loss.backward()
-        self.actor_opt.step()
+        self._step(self.actor_opt)
 
         self.polyak_update()
         return {"q_loss": q_loss.detach(), "pi_loss": pi_loss.detach()}

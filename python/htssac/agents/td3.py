@@ -76,7 +76,7 @@ class TD3(OffPolicyAgent):
         a = a + self.act_noise * scale * torch.randn_like(a)
         return torch.maximum(torch.minimum(a, bias + scale), bias - scale)
 
-    def update(self, b: Batch) -> dict[str, torch.Tensor]:
+    def _update(self, b: Batch) -> dict[str, torch.Tensor]:
         """One critic step; an actor step and Polyak every ``policy_delay`` calls."""
         with torch.no_grad(), self._amp():
             a2 = self.actor_target(b.next_obs)
@@ -91,19 +91,18 @@ class TD3(OffPolicyAgent):
         with self._amp():
             q = self.critic(b.obs, b.act)
         q_loss = (q - y).pow(2).mean(1).sum()
-        self.critic_opt.zero_grad(set_to_none=True)
         q_loss.backward()
-        self.critic_opt.step()
+        self._step(self.critic_opt)
 
         self.n_updates += 1
         if self.n_updates % self.policy_delay == 0:
-            self.critic.requires_grad_(False)
+            critic_params = self.critic_opt.param_groups[0]["params"]
+            self._requires_grad(critic_params, False)
             with self._amp():
                 pi_loss = -self.critic(b.obs, self.actor(b.obs))[0].mean()
-            self.critic.requires_grad_(True)
-            self.actor_opt.zero_grad(set_to_none=True)
+            self._requires_grad(critic_params, True)
             pi_loss.backward()
-            self.actor_opt.step()
+            self._step(self.actor_opt)
             self.polyak_update()
             self._pi_loss = pi_loss.detach()
         return {"q_loss": q_loss.detach(), "pi_loss": self._pi_loss}

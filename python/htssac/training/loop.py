@@ -12,8 +12,10 @@ exactly once, with its global step index in the buffer's ``index`` column.
 from __future__ import annotations
 
 import csv
+import ctypes
 import math
 import os
+import platform
 import shutil
 import time
 from collections import deque
@@ -96,6 +98,35 @@ def set_threads(config: TrainConfig) -> None:
     # SAC update ~10x slower (measured: 14 ms at 1 thread, 135 ms at 2 under load)
     n = config.torch_threads or 1
     torch.set_num_threads(n)
+
+
+_MALLOC_TUNED = False
+
+
+def keep_freed_memory() -> bool:
+    """Stop glibc from handing freed heap memory back to the kernel (once per process).
+
+    Every update allocates and frees a few MB of tensors.  With glibc's default, dynamic
+    thresholds the top of the heap is trimmed whenever enough of it is free, and the
+    next update faults the same pages in again: 0 to 190 page faults per SAC update
+    measured, depending on where small long-lived objects happen to sit, and 3% slower
+    updates on average over four paired training runs (5.71 vs 5.54 ms).  Blocks up to
+    32 MiB (glibc's own dynamic maximum) now come from the heap, and up to 128 MiB of
+    free heap is kept for reuse.  Process-wide and permanent (glibc cannot go back to
+    its dynamic thresholds); a no-op where the C library is not glibc.  Returns whether
+    the settings are in effect.
+    """
+    global _MALLOC_TUNED
+    if not _MALLOC_TUNED and platform.libc_ver()[0] == "glibc":
+        try:
+            mallopt = ctypes.CDLL("libc.so.6").mallopt
+        except (OSError, AttributeError):
+            return False
+        m_trim_threshold, m_mmap_threshold = -1, -3  # <malloc.h>
+        _MALLOC_TUNED = bool(mallopt(m_mmap_threshold, 32 << 20)) and bool(
+            mallopt(m_trim_threshold, 128 << 20)
+        )
+    return _MALLOC_TUNED
 
 
 def episode_seed(seed: int, episode: int) -> int:
@@ -342,6 +373,7 @@ def train(
         config = TrainConfig.from_dict(config)
     config = prepare_run(config, out_dir, resume)
     set_threads(config)
+    keep_freed_memory()
     device = resolve_device(config)
     env = make_env(config)
     eval_env = None
