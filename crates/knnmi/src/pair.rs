@@ -831,13 +831,28 @@ pub fn mi_pair(cx: &Column, cy: &Column, k: usize, algorithm: Algorithm) -> f64 
     let psi = DigammaTable::shared(n + 1);
     let sum_x = psi_count_sum(&cx.axis, &rx, algorithm, &psi);
     let sum_y = psi_count_sum(&cy.axis, &ry, algorithm, &psi);
-    let sum_k = match algorithm {
-        // a k-th distance of 0 (ties) counts ties, with k replaced by their number
-        Algorithm::Ksg1 if rx.contains(&0.0) => {
-            let dup = duplicate_counts(&[&cx.values, &cy.values]);
+    let sum_k = psi_k_sum(k, algorithm, &rx, &cx.axis, &[&cx.values, &cy.values], &psi);
+    psi.get(n) + (sum_k - sum_x - sum_y) / n as f64
+}
+
+/// Σ over the points of the estimator's k-term: ψ(k) (algorithm 1), ψ(k) − 1/k
+/// (algorithm 2). Under algorithm 1 a point whose k-th distance is 0 (ties; `radius` by
+/// sorted position on `axis`) uses ψ of its number of exact duplicates in `cols` instead.
+pub(crate) fn psi_k_sum(
+    k: usize,
+    algorithm: Algorithm,
+    radius: &[f64],
+    axis: &SortedAxis,
+    cols: &[&[f64]],
+    psi: &DigammaTable,
+) -> f64 {
+    let n = axis.len();
+    match algorithm {
+        Algorithm::Ksg1 if radius.contains(&0.0) => {
+            let dup = duplicate_counts(cols);
             (0..n)
                 .map(|i| {
-                    if rx[cx.axis.rank[i] as usize] > 0.0 {
+                    if radius[axis.rank[i] as usize] > 0.0 {
                         psi.get(k)
                     } else {
                         psi.get(dup[i])
@@ -847,8 +862,7 @@ pub fn mi_pair(cx: &Column, cy: &Column, k: usize, algorithm: Algorithm) -> f64 
         }
         Algorithm::Ksg1 => n as f64 * psi.get(k),
         Algorithm::Ksg2 => n as f64 * (psi.get(k) - 1.0 / k as f64),
-    };
-    psi.get(n) + (sum_k - sum_x - sum_y) / n as f64
+    }
 }
 
 /// For every point, how many other points coincide with it exactly in every column.

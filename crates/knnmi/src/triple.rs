@@ -18,8 +18,7 @@ use std::cell::RefCell;
 use crate::digamma::DigammaTable;
 use crate::ksg::Algorithm;
 use crate::pair::{
-    duplicate_counts, psi_count_sum, strip_map, visit_strips, Best, Candidate, Column, StripPoint,
-    Strips,
+    psi_count_sum, psi_k_sum, strip_map, visit_strips, Best, Candidate, Column, StripPoint, Strips,
 };
 use crate::parallel::map_range;
 
@@ -266,22 +265,7 @@ pub fn mi_two_one(ca: &Column, cb: &Column, cc: &Column, k: usize, algorithm: Al
     let psi = DigammaTable::shared(n + 1);
     let sum_x = plane_psi_sum(&plane, &by_slot, algorithm, &psi);
     let sum_c = psi_count_sum(&cc.axis, &by_c, algorithm, &psi);
-    let sum_k = match algorithm {
-        // a k-th distance of 0 (ties) counts ties, with k replaced by their number
-        Algorithm::Ksg1 if by_c.contains(&0.0) => {
-            let dup = duplicate_counts(&[&ca.values, &cb.values, &cc.values]);
-            (0..n)
-                .map(|i| {
-                    if by_c[cc.axis.rank[i] as usize] > 0.0 {
-                        psi.get(k)
-                    } else {
-                        psi.get(dup[i])
-                    }
-                })
-                .sum::<f64>()
-        }
-        Algorithm::Ksg1 => n as f64 * psi.get(k),
-        Algorithm::Ksg2 => n as f64 * (psi.get(k) - 1.0 / k as f64),
-    };
+    let cols = [&ca.values[..], &cb.values[..], &cc.values[..]];
+    let sum_k = psi_k_sum(k, algorithm, &by_c, &cc.axis, &cols, &psi);
     psi.get(n) + (sum_k - sum_x - sum_c) / n as f64
 }
