@@ -21,7 +21,7 @@ use crate::digamma::DigammaTable;
 use crate::ksg::Algorithm;
 use crate::matrix::is_constant;
 use crate::parallel::map_range;
-use crate::search::{partition_point_fast, sort_by_value};
+use crate::search::{partition_point_by, partition_point_fast, sort_by_value};
 
 /// Buckets larger than this are sorted by radix instead of insertion.
 const INSERTION_LIMIT: usize = 24;
@@ -771,17 +771,7 @@ fn strip_kth_distances<const K: usize>(
 /// Position of the first point with key ≥ qy in a key-sorted strip.
 #[inline]
 fn partition_point_key<P: StripPoint>(pts: &[P], qy: f64) -> usize {
-    let mut size = pts.len();
-    if size == 0 {
-        return 0;
-    }
-    let mut base = 0usize;
-    while size > 1 {
-        let half = size / 2;
-        base = std::hint::select_unpredictable(pts[base + half].key() < qy, base + half, base);
-        size -= half;
-    }
-    base + usize::from(pts[base].key() < qy)
+    partition_point_by(pts, |p| p.key() < qy)
 }
 
 /// Σ ψ(count + shift) over every point of an axis, where count is the number of values

@@ -236,7 +236,7 @@ impl KdTree {
 /// First index where the monotone predicate (true…true false…false) is false, by a
 /// branch-free halving search (the compiler turns the step into a conditional move).
 #[inline]
-pub fn partition_point_fast(v: &[f64], pred: impl Fn(f64) -> bool) -> usize {
+pub fn partition_point_by<T: Copy>(v: &[T], pred: impl Fn(T) -> bool) -> usize {
     let mut size = v.len();
     if size == 0 {
         return 0;
@@ -250,6 +250,12 @@ pub fn partition_point_fast(v: &[f64], pred: impl Fn(f64) -> bool) -> usize {
         size -= half;
     }
     base + usize::from(pred(v[base]))
+}
+
+/// [`partition_point_by`] over values.
+#[inline]
+pub fn partition_point_fast(v: &[f64], pred: impl Fn(f64) -> bool) -> usize {
+    partition_point_by(v, pred)
 }
 
 /// The order of `f64::total_cmp` as unsigned integers (flip the sign bit of positive

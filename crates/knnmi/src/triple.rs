@@ -21,6 +21,7 @@ use crate::pair::{
     psi_count_sum, psi_k_sum, strip_map, visit_strips, Best, Candidate, Column, StripPoint, Strips,
 };
 use crate::parallel::map_range;
+use crate::search::partition_point_by;
 
 /// A point of the (A, B, C) strips.
 #[derive(Debug, Clone, Copy, Default)]
@@ -131,20 +132,10 @@ fn neighbours(
     (q.plane_slot, q.c_rank, rx, rc)
 }
 
-/// First position of a key-sorted run where the monotone predicate fails (branch-free).
+/// First position of a B-sorted run where the monotone predicate on B fails.
 #[inline]
 fn partition(pts: &[PlanePoint], pred: impl Fn(f64) -> bool) -> usize {
-    let mut size = pts.len();
-    if size == 0 {
-        return 0;
-    }
-    let mut base = 0usize;
-    while size > 1 {
-        let half = size / 2;
-        base = std::hint::select_unpredictable(pred(pts[base + half].b), base + half, base);
-        size -= half;
-    }
-    base + usize::from(pred(pts[base].b))
+    partition_point_by(pts, |p| pred(p.b))
 }
 
 /// Number of points (itself included) of the plane within `r` of `q` (in strip `s`) in
