@@ -379,6 +379,31 @@ impl Best {
             .fold((0.0f64, 0.0f64), |(ex, ey), c| (ex.max(c.dx), ey.max(c.dy)))
     }
 
+    /// Offer the points of one side of a key-sorted run, nearest key first, while their key
+    /// distance `key_gap(p)` alone can still beat the worst; `rest(p)` is the distance in
+    /// the other coordinates (the max-norm takes the larger of the two).
+    #[inline(always)]
+    pub(crate) fn offer_while<'a, P: 'a>(
+        &mut self,
+        side: impl Iterator<Item = &'a P>,
+        key_gap: impl Fn(&P) -> f64,
+        rest: impl Fn(&P) -> f64,
+    ) {
+        let mut worst = self.worst();
+        for p in side {
+            let dy = key_gap(p);
+            if dy >= worst {
+                break;
+            }
+            let dx = rest(p);
+            let d = if dy > dx { dy } else { dx };
+            if d < worst {
+                self.insert(Candidate { d, dx, dy });
+                worst = self.worst();
+            }
+        }
+    }
+
     /// Insert a candidate (the caller checked that it beats the worst).
     #[inline]
     pub(crate) fn insert(&mut self, c: Candidate) {
@@ -399,31 +424,9 @@ impl Best {
 /// Scan `pts` upwards from `up` and downwards from `down - 1`, keeping the best `k`.
 #[inline]
 fn scan(pts: &[PairPoint], up: usize, down: usize, qx: f64, qy: f64, best: &mut Best) {
-    let mut worst = best.worst();
-    for p in &pts[up..] {
-        let dy = p.y - qy;
-        if dy >= worst {
-            break;
-        }
-        let dx = (p.x - qx).abs();
-        let d = dy.max(dx);
-        if d < worst {
-            best.insert(Candidate { d, dx, dy });
-            worst = best.worst();
-        }
-    }
-    for p in pts[..down].iter().rev() {
-        let dy = qy - p.y;
-        if dy >= worst {
-            break;
-        }
-        let dx = (p.x - qx).abs();
-        let d = dy.max(dx);
-        if d < worst {
-            best.insert(Candidate { d, dx, dy });
-            worst = best.worst();
-        }
-    }
+    let gap_x = |p: &PairPoint| (p.x - qx).abs();
+    best.offer_while(pts[up..].iter(), |p| p.y - qy, gap_x);
+    best.offer_while(pts[..down].iter().rev(), |p| qy - p.y, gap_x);
 }
 
 /// The k nearest neighbours of every point, as radii indexed by sorted position on each

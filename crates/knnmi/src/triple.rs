@@ -18,7 +18,7 @@ use std::cell::RefCell;
 use crate::digamma::DigammaTable;
 use crate::ksg::Algorithm;
 use crate::pair::{
-    psi_count_sum, psi_k_sum, strip_map, visit_strips, Best, Candidate, Column, StripPoint, Strips,
+    psi_count_sum, psi_k_sum, strip_map, visit_strips, Best, Column, StripPoint, Strips,
 };
 use crate::parallel::map_range;
 use crate::search::partition_point_by;
@@ -69,31 +69,9 @@ fn larger(a: f64, b: f64) -> f64 {
 /// `k`; a candidate's `dx` is its distance in the (A, B) plane and `dy` its C-distance.
 #[inline]
 fn scan(pts: &[SpacePoint], up: usize, down: usize, q: &SpacePoint, best: &mut Best) {
-    let mut worst = best.worst();
-    for p in &pts[up..] {
-        let dc = p.c - q.c;
-        if dc >= worst {
-            break;
-        }
-        let dx = larger((p.a - q.a).abs(), (p.b - q.b).abs());
-        let d = larger(dc, dx);
-        if d < worst {
-            best.insert(Candidate { d, dx, dy: dc });
-            worst = best.worst();
-        }
-    }
-    for p in pts[..down].iter().rev() {
-        let dc = q.c - p.c;
-        if dc >= worst {
-            break;
-        }
-        let dx = larger((p.a - q.a).abs(), (p.b - q.b).abs());
-        let d = larger(dc, dx);
-        if d < worst {
-            best.insert(Candidate { d, dx, dy: dc });
-            worst = best.worst();
-        }
-    }
+    let gap_ab = |p: &SpacePoint| larger((p.a - q.a).abs(), (p.b - q.b).abs());
+    best.offer_while(pts[up..].iter(), |p| p.c - q.c, gap_ab);
+    best.offer_while(pts[..down].iter().rev(), |p| q.c - p.c, gap_ab);
 }
 
 /// The k nearest neighbours of query `p` of strip `s`: `(plane slot, C-rank, plane
