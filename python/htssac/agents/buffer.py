@@ -90,6 +90,8 @@ class ReplayBuffer:
         self.act = np.zeros((n, act_dim), dtype=np.float32)
         self.rew = np.zeros(n, dtype=np.float32)
         self.terminated = np.zeros(n, dtype=bool)
+        # the same flags as float32, the form the update uses (one gather, no conversion)
+        self._term_f32 = np.zeros(n, dtype=np.float32)
         self.truncated = np.zeros(n, dtype=bool)
         self.episode = np.zeros(n, dtype=np.int64)
         self.step = np.zeros(n, dtype=np.int64)  # step within the episode (0 = first)
@@ -98,13 +100,14 @@ class ReplayBuffer:
         self.ptr = 0  # next row to write
         self.size = 0
         self._gathers: dict[tuple, _Gather] = {}
+        self._last_gather: tuple[HistoryLayout, _Gather] | None = None
 
     def _views(self) -> None:
         self._t_obs = torch.from_numpy(self.obs)
         self._t_next_obs = torch.from_numpy(self.next_obs)
         self._t_act = torch.from_numpy(self.act)
         self._t_rew = torch.from_numpy(self.rew)
-        self._t_term = torch.from_numpy(self.terminated)
+        self._t_term = torch.from_numpy(self._term_f32)
         self._t_step = torch.from_numpy(self.step)
 
     def __len__(self) -> int:
@@ -130,6 +133,7 @@ class ReplayBuffer:
         self.rew[i] = rew
         self.next_obs[i] = next_obs
         self.terminated[i] = terminated
+        self._term_f32[i] = terminated
         self.truncated[i] = truncated
         self.episode[i] = episode
         self.step[i] = step
@@ -144,11 +148,15 @@ class ReplayBuffer:
 
     # ----- reading --------------------------------------------------------------------
     def _gather_for(self, layout: HistoryLayout) -> _Gather:
+        last = self._last_gather
+        if last is not None and last[0] is layout:  # the same (immutable) layout again
+            return last[1]
         key = (layout.channel_names, layout.lengths)
         g = self._gathers.get(key)
         if g is None:
             layout.check_fits(self.channel_names)
             g = self._gathers[key] = _Gather(layout)
+        self._last_gather = (layout, g)
         return g
 
     def time_order(self) -> np.ndarray:
@@ -162,7 +170,10 @@ class ReplayBuffer:
         """History vectors ``(state, next_state)`` of the given physical rows."""
         g = self._gather_for(layout)
         if g.identity:
-            return self._t_obs[rows], self._t_next_obs[rows]
+            # index_select copies whole rows; advanced indexing (t[rows]) takes a general
+            # strided path, ~2x slower here, and sampling right after an update runs
+            # with cold caches (measured 160 -> 83 us for the five gathers of a batch)
+            return self._t_obs.index_select(0, rows), self._t_next_obs.index_select(0, rows)
         # how far back this row may reach: within its episode and within what is stored
         oldest = (self.ptr - self.size) % self.capacity
         age = (rows - oldest) % self.capacity
@@ -182,7 +193,9 @@ class ReplayBuffer:
         # while filling, rows 0..size-1 are the stored rows; once full, every row is
         rows = torch.randint(0, self.size, (batch_size,))
         obs, nxt = self.histories(rows, layout)
-        batch = Batch(obs, self._t_act[rows], self._t_rew[rows], nxt, self._t_term[rows].float())
+        act = self._t_act.index_select(0, rows)
+        rew = self._t_rew.index_select(0, rows)
+        batch = Batch(obs, act, rew, nxt, self._t_term.index_select(0, rows))
         if self.device.type != "cpu":
             batch = Batch(*(t.to(self.device, non_blocking=True) for t in vars(batch).values()))
         return batch
@@ -235,6 +248,7 @@ class ReplayBuffer:
             buf.rew[:m] = data["rew"][keep]
             buf.next_obs[:m] = data["next_obs"][keep]
             buf.terminated[:m] = data["terminated"][keep]
+            buf._term_f32[:m] = buf.terminated[:m]
             buf.truncated[:m] = data["truncated"][keep]
             buf.episode[:m] = data["episode"][keep]
             if "step" in data:
