@@ -116,8 +116,8 @@ pub fn standardize(column: &[f64]) -> Vec<f64> {
     if n < 2 || is_constant(column) {
         return vec![0.0; n];
     }
-    let mean = column.iter().sum::<f64>() / n as f64;
-    let var = column.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / (n - 1) as f64;
+    let mean = lane_sum(column, |v| v) / n as f64;
+    let var = lane_sum(column, |v| (v - mean) * (v - mean)) / (n - 1) as f64;
     let sd = var.sqrt();
     if sd == 0.0 || !sd.is_finite() {
         return vec![0.0; n];
@@ -125,7 +125,45 @@ pub fn standardize(column: &[f64]) -> Vec<f64> {
     column.iter().map(|v| (v - mean) / sd).collect()
 }
 
+/// Sum in eight interleaved partial sums, combined pairwise: one sequential chain of
+/// additions is bound by the adder's latency; eight independent ones vectorise (and round
+/// less).
+fn lane_sum(values: &[f64], f: impl Fn(f64) -> f64) -> f64 {
+    let mut lanes = [0.0f64; 8];
+    let chunks = values.chunks_exact(8);
+    for (l, &v) in chunks.remainder().iter().enumerate() {
+        lanes[l] = f(v);
+    }
+    for c in chunks {
+        for l in 0..8 {
+            lanes[l] += f(c[l]);
+        }
+    }
+    let quad: [f64; 4] = std::array::from_fn(|l| lanes[l] + lanes[l + 4]);
+    (quad[0] + quad[2]) + (quad[1] + quad[3])
+}
+
 /// True when every value equals the first.
 pub fn is_constant(column: &[f64]) -> bool {
     column.iter().all(|&v| v == column[0])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn standardize_gives_zero_mean_unit_sd_for_every_length() {
+        // lengths around the eight partial sums' chunk size, and one long column
+        for n in [2usize, 3, 7, 8, 9, 15, 16, 17, 1001] {
+            let column: Vec<f64> = (0..n).map(|i| ((i * 7919) % 101) as f64 - 3.5).collect();
+            let z = standardize(&column);
+            let mean = z.iter().sum::<f64>() / n as f64;
+            let var = z.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / (n - 1) as f64;
+            assert!(mean.abs() < 1e-12, "n={n} mean={mean}");
+            assert!((var - 1.0).abs() < 1e-12, "n={n} var={var}");
+        }
+        assert_eq!(standardize(&[4.0; 5]), vec![0.0; 5]);
+        assert_eq!(lane_sum(&[1.0, 2.0, 3.0], |v| v * v), 14.0);
+    }
 }

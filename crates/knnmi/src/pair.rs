@@ -40,6 +40,8 @@ pub struct SortedAxis {
     lo: f64,
     /// Buckets per unit of value; 0 when all values fall in one bucket.
     scale: f64,
+    /// The last bucket, as a float.
+    top: f64,
     /// `first[b]`: the first sorted position whose bucket is ≥ b (`first[nb] = N`).
     first: Vec<u32>,
 }
@@ -64,6 +66,7 @@ impl SortedAxis {
             rank: vec![0u32; n],
             lo: if n == 0 { 0.0 } else { lo },
             scale,
+            top: (nb - 1) as f64,
             first: vec![0u32; nb + 1],
         };
         let buckets: Vec<u32> = values.iter().map(|&v| axis.bucket_of(v) as u32).collect();
@@ -78,10 +81,13 @@ impl SortedAxis {
             *slot = start;
             start += count;
         }
+        // the buckets are filled with integer keys of the values' total order, so that
+        // the insertion pass below compares integers
+        let mut keys = vec![0i64; n];
         let mut cursor = axis.first[..nb].to_vec();
         for (i, (&v, &b)) in values.iter().zip(&buckets).enumerate() {
             let slot = &mut cursor[b as usize];
-            axis.values[*slot as usize] = v;
+            keys[*slot as usize] = total_order_key(v);
             axis.order[*slot as usize] = i as u32;
             *slot += 1;
         }
@@ -90,18 +96,22 @@ impl SortedAxis {
             for b in 0..nb {
                 let (a, z) = (axis.first[b] as usize, axis.first[b + 1] as usize);
                 if z - a > INSERTION_LIMIT {
-                    let mut pairs: Vec<(f64, u32)> =
-                        (a..z).map(|p| (axis.values[p], axis.order[p])).collect();
+                    let mut pairs: Vec<(f64, u32)> = (a..z)
+                        .map(|p| (value_of_key(keys[p]), axis.order[p]))
+                        .collect();
                     sort_by_value(&mut pairs);
                     for (p, (v, i)) in (a..z).zip(pairs) {
-                        axis.values[p] = v;
+                        keys[p] = total_order_key(v);
                         axis.order[p] = i;
                     }
                 }
             }
         }
         // buckets are in order, so no value ever moves past its bucket's start
-        insertion_sort(&mut axis.values[..n], &mut axis.order);
+        insertion_sort(&mut keys, &mut axis.order);
+        for (slot, &key) in axis.values.iter_mut().zip(&keys) {
+            *slot = value_of_key(key);
+        }
         for (pos, &i) in axis.order.iter().enumerate() {
             axis.rank[i as usize] = pos as u32;
         }
@@ -110,9 +120,10 @@ impl SortedAxis {
 
     /// The bucket of a value: monotone non-decreasing in `v` (float subtraction and
     /// multiplication by a positive constant are monotone; the cast saturates).
-    #[inline]
+    #[inline(always)]
     fn bucket_of(&self, v: f64) -> usize {
-        (((v - self.lo) * self.scale) as usize).min(self.first.len() - 2)
+        // clamped in floating point, so that the cast needs no saturation (NaN: 0)
+        ((v - self.lo) * self.scale).max(0.0).min(self.top) as u32 as usize
     }
 
     /// Number of values.
@@ -133,7 +144,7 @@ impl SortedAxis {
     /// the predicate is evaluated on a fixed run of `PAD` values there, branch-free (the
     /// `+inf` padding fails every predicate); a run that is all true, or a start already
     /// past the boundary, hands over to galloping.
-    #[inline]
+    #[inline(always)]
     fn boundary(&self, near: f64, pred: impl Fn(f64) -> bool) -> usize {
         let v = &self.values;
         let n = self.len();
@@ -154,20 +165,28 @@ impl SortedAxis {
 
     /// The range `[lo, hi)` of sorted positions within `r` of position `pos`:
     /// `|v - q| < r` when `strict`, else `<= r`.
-    #[inline]
+    #[inline(always)]
     pub fn bounds_at(&self, pos: usize, r: f64, strict: bool) -> (usize, usize) {
         let q = self.values[pos];
-        // monotone predicates; |v - q| is v - q above q and q - v below it, exactly
-        if strict {
+        // Monotone predicates (float subtraction is monotone in x). |x - q| is x - q above
+        // q and q - x below it, exactly; and for r > 0 (strict) or r ≥ 0 (inclusive) a
+        // value on the wrong side of q decides itself: q - x ≤ 0 (above q) never reaches
+        // r, x - q < 0 (below q) always stays within it.
+        debug_assert!(r >= 0.0);
+        if !strict {
             (
-                self.boundary(q - r, |x| x < q && q - x >= r),
-                self.boundary(q + r, |x| x < q || x - q < r),
+                self.boundary(q - r, |x| q - x > r),
+                self.boundary(q + r, |x| x - q <= r),
+            )
+        } else if r > 0.0 {
+            (
+                self.boundary(q - r, |x| q - x >= r),
+                self.boundary(q + r, |x| x - q < r),
             )
         } else {
-            (
-                self.boundary(q - r, |x| x < q && q - x > r),
-                self.boundary(q + r, |x| x < q || x - q <= r),
-            )
+            // |x - q| < 0: the empty range at q
+            let at = self.boundary(q, |x| x < q);
+            (at, at)
         }
     }
 
@@ -179,21 +198,35 @@ impl SortedAxis {
     }
 }
 
-/// Stable insertion sort by `total_cmp` of `values`, carrying `order` along (the input is
-/// nearly sorted: cost N plus the number of inversions).
-fn insertion_sort(values: &mut [f64], order: &mut [u32]) {
-    for i in 1..values.len() {
-        if values[i - 1].total_cmp(&values[i]).is_le() {
+/// The integer whose order is `f64::total_cmp`'s order of the values (the same map that
+/// `total_cmp` applies: negative values get their magnitude bits flipped). An involution.
+#[inline]
+fn total_order_key(v: f64) -> i64 {
+    let b = v.to_bits() as i64;
+    b ^ (((b >> 63) as u64) >> 1) as i64
+}
+
+/// The value of a [`total_order_key`].
+#[inline]
+fn value_of_key(key: i64) -> f64 {
+    f64::from_bits((key ^ (((key >> 63) as u64) >> 1) as i64) as u64)
+}
+
+/// Stable insertion sort of `keys`, carrying `order` along (the input is nearly sorted:
+/// cost N plus the number of inversions).
+fn insertion_sort(keys: &mut [i64], order: &mut [u32]) {
+    for i in 1..keys.len() {
+        if keys[i - 1] <= keys[i] {
             continue;
         }
-        let (v, o) = (values[i], order[i]);
+        let (key, o) = (keys[i], order[i]);
         let mut j = i;
-        while j > 0 && values[j - 1].total_cmp(&v).is_gt() {
-            values[j] = values[j - 1];
+        while j > 0 && keys[j - 1] > key {
+            keys[j] = keys[j - 1];
             order[j] = order[j - 1];
             j -= 1;
         }
-        values[j] = v;
+        keys[j] = key;
         order[j] = o;
     }
 }
@@ -293,6 +326,10 @@ impl StripPoint for PairPoint {
 /// strip axis.
 pub(crate) struct Strips<P> {
     pub(crate) pts: Vec<P>,
+    /// For each point of `pts`, where it falls in the key order of the strip to its left
+    /// and of the one to its right: the number of their points that come before it in
+    /// the key axis' sorted order (0 where there is no such strip).
+    pub(crate) near: Vec<[u32; 2]>,
     pub(crate) offsets: Vec<usize>,
     pub(crate) xlo: Vec<f64>,
     pub(crate) xhi: Vec<f64>,
@@ -311,16 +348,21 @@ impl<P: StripPoint> Strips<P> {
         let n = strip_axis.len();
         let nstrips = n.div_ceil(size);
         let offsets: Vec<usize> = (0..=nstrips).map(|s| (s * size).min(n)).collect();
-        let mut cursor = offsets.clone();
         let mut pts = vec![P::default(); n];
+        let mut near = vec![[0u32; 2]; n];
+        // sentinels: a strip −1 and a strip `nstrips`, forever empty
+        let mut filled = vec![0u32; nstrips + 2];
         for (key_rank, &i) in key_axis.order.iter().enumerate() {
             let s = strip_axis.rank[i as usize] as usize / size;
-            pts[cursor[s]] = make(i as usize, key_rank);
-            cursor[s] += 1;
+            let slot = offsets[s] + filled[s + 1] as usize;
+            pts[slot] = make(i as usize, key_rank);
+            near[slot] = [filled[s], filled[s + 2]];
+            filled[s + 1] += 1;
         }
         let xs = &strip_axis.values;
         Strips {
             pts,
+            near,
             xlo: (0..nstrips).map(|s| xs[offsets[s]]).collect(),
             xhi: (0..nstrips).map(|s| xs[offsets[s + 1] - 1]).collect(),
             offsets,
@@ -651,20 +693,6 @@ fn push_tails<const K: usize>(
     }
 }
 
-/// The first position at or after `at` whose y is ≥ `qy` in a y-sorted strip. Queries
-/// of equal-sized strips move about one position per query, so two branch-free steps
-/// come first and the loop (a mispredicted exit) only runs when they fall short.
-#[inline(always)]
-fn advance(pts: &[PairPoint], mut at: usize, qy: f64) -> usize {
-    for _ in 0..2 {
-        at += usize::from(at < pts.len() && pts[at.min(pts.len() - 1)].y < qy);
-    }
-    while at < pts.len() && pts[at].y < qy {
-        at += 1;
-    }
-    at
-}
-
 /// Queries whose own-strip windows are evaluated together, one per SIMD lane.
 const LANES: usize = 4;
 
@@ -695,19 +723,13 @@ fn strip_kth_distances<const K: usize>(
 ) -> Vec<Radii> {
     let own = strips.strip(s);
     let (ys, xs) = (&ys[strips.offsets[s]..], &xs[strips.offsets[s]..]);
-    let nstrips = strips.count();
-    let left = if s > 0 { strips.strip(s - 1) } else { &[] };
-    let right = if s + 1 < nstrips {
-        strips.strip(s + 1)
-    } else {
-        &[]
-    };
-    let (mut lp, mut rp) = (0usize, 0usize);
+    let near = &strips.near[strips.offsets[s]..];
     let mut out = Vec::with_capacity(own.len());
-    let mut finish = |p: usize, mut best: [f64; K], out: &mut Vec<Radii>| {
+    let finish = |p: usize, mut best: [f64; K], out: &mut Vec<Radii>| {
         let q = own[p];
-        lp = advance(left, lp, q.y);
-        rp = advance(right, rp, q.y);
+        // the query's place in the neighbouring strips: every point before it there has
+        // a smaller y-rank, so y ≤ qy, and every point from it on y ≥ qy
+        let [lp, rp] = near[p].map(|at| at as usize);
         let (a, b) = (p.saturating_sub(WINDOW), (p + 1 + WINDOW).min(own.len()));
         push_tails(own, a, b, q.x, q.y, &mut best);
         let m = std::cell::Cell::new(best);
