@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 
@@ -17,6 +18,7 @@ import numpy as np
 import torch
 from torch import nn
 from torch.nn import functional as F
+from torch.nn.modules import module as _nn_module
 
 from htssac.layout import HistoryLayout
 
@@ -45,7 +47,8 @@ class BatchedLinear(nn.Module):
         if x.dim() == 2:
             # a shared (B, in) input is broadcast as a stride-0 view, not copied E times
             x = x.expand(self.ensemble, *x.shape)
-        return torch.baddbmm(self.bias, x, self.weight)
+        p = self._parameters  # not self.weight: Module.__getattr__ costs ~0.5 µs a lookup
+        return torch.baddbmm(p["bias"], x, p["weight"])
 
     def extra_repr(self) -> str:
         return f"ensemble={self.ensemble}, in={self.in_features}, out={self.out_features}"
@@ -76,6 +79,51 @@ def mlp(
         elif output_activation is not None:
             layers.append(output_activation())
     return nn.Sequential(*layers)
+
+
+def _hooked(m: nn.Module) -> bool:
+    g = _nn_module
+    return bool(
+        m._forward_hooks or m._forward_pre_hooks or m._backward_hooks or m._backward_pre_hooks
+        or g._global_forward_hooks or g._global_forward_pre_hooks
+        or g._global_backward_hooks or g._global_backward_pre_hooks
+    )  # fmt: skip
+
+
+def run(m: nn.Module, x: torch.Tensor) -> torch.Tensor:
+    """``m(x)``, with the same ops but without nn.Module's call machinery for the plain
+    layers built here (Sequential, Linear, BatchedLinear, ReLU, Tanh, FlatEncoder).
+
+    Each ``Module.__call__`` costs ~2.4 µs before the op itself (three Python frames, the
+    hook checks, the attribute lookups of ``forward``); the actor and critic passes of one
+    SAC update make ~30 of them.  A module with hooks (or any global module hook) is
+    called as usual, and so is any other module type.
+    """
+    if _hooked(m):
+        return m(x)
+    t = type(m)
+    if t is nn.Sequential:
+        for layer in m._modules.values():
+            x = run(layer, x)
+        return x
+    if t is nn.Linear:
+        p = m._parameters
+        return F.linear(x, p["weight"], p["bias"])
+    if t is nn.ReLU:
+        return torch.relu_(x) if m.inplace else torch.relu(x)
+    if t is BatchedLinear or t is nn.Tanh:
+        return m.forward(x)
+    if t is FlatEncoder:
+        return x
+    return m(x)
+
+
+@functools.cache
+def scalar(value: float) -> torch.Tensor:
+    """``value`` as a 0-d float32 CPU tensor, for elementwise ops with float32 tensors on
+    any device.  The same results as the Python number, which torch converts to a tensor
+    on every call (~1.3 µs per op measured, forward and backward)."""
+    return torch.tensor(value, dtype=torch.float32)
 
 
 # ----- history encoders -------------------------------------------------------------------
@@ -148,6 +196,8 @@ LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 _LOG_STD_MID, _LOG_STD_HALF = (LOG_STD_MAX + LOG_STD_MIN) / 2, (LOG_STD_MAX - LOG_STD_MIN) / 2
 # per action dimension: the Gaussian's −½ log 2π and the 2 log 2 of log(1 − tanh² u)
 _LOGP_CONST = -0.5 * math.log(2 * math.pi) - 2.0 * math.log(2.0)
+_LOG_STD_MID_T, _LOG_STD_HALF_T = scalar(_LOG_STD_MID), scalar(_LOG_STD_HALF)
+_TWO, _MINUS_TWO = scalar(2.0), scalar(-2.0)
 
 
 class _Scaled(nn.Module):
@@ -172,10 +222,12 @@ class SquashedGaussianActor(_Scaled):
         self.head = nn.Linear(hidden_sizes[-1], 2 * act_dim)
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        mods = self._modules
+        h = run(mods["head"], run(mods["net"], run(mods["encoder"], obs)))
         # .float(): under bf16 autocast the squashing and log-probabilities stay fp32
-        mean, log_std = self.head(self.net(self.encoder(obs))).float().chunk(2, dim=-1)
+        mean, log_std = h.float().chunk(2, dim=-1)
         # smooth squashing of log std into its range keeps gradients alive at the bounds
-        return mean, _LOG_STD_MID + _LOG_STD_HALF * torch.tanh(log_std)
+        return mean, torch.tanh(log_std).mul(_LOG_STD_HALF_T).add(_LOG_STD_MID_T)
 
     def sample(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Reparameterised action (env scale) and its log-probability ``(B,)``."""
@@ -185,22 +237,24 @@ class SquashedGaussianActor(_Scaled):
         # log N(u) − log|d tanh(u)/du| − log scale, with log(1 − tanh² u) in the stable
         # form 2 (log 2 − u − softplus(−2u)), i.e. per dimension
         # 2 (u + softplus(−2u) − ¼ ε² − ½ log σ) plus constants, which are folded into one
-        t = torch.addcmul(u + F.softplus(-2.0 * u), noise, noise, value=-0.25)
-        logp = torch.sub(t, log_std, alpha=0.5).sum(-1).mul(2.0).sub_(self._logp_offset())
-        return torch.addcmul(self.action_bias, torch.tanh(u), self.action_scale), logp
+        t = torch.addcmul(u + F.softplus(u.mul(_MINUS_TWO)), noise, noise, value=-0.25)
+        logp = torch.sub(t, log_std, alpha=0.5).sum(-1).mul(_TWO).sub_(self._logp_offset())
+        b = self._buffers
+        return torch.addcmul(b["action_bias"], torch.tanh(u), b["action_scale"]), logp
 
     def deterministic(self, obs: torch.Tensor) -> torch.Tensor:
         mean, _ = self(obs)
         return torch.addcmul(self.action_bias, torch.tanh(mean), self.action_scale)
 
-    def _logp_offset(self) -> float:
-        """``Σ log scale − dim(A)·const`` as a float, recomputed when the scale changes."""
-        s = self.action_scale
+    def _logp_offset(self) -> torch.Tensor:
+        """``Σ log scale − dim(A)·const`` (a 0-d float32 tensor), recomputed when the scale
+        changes."""
+        s = self._buffers["action_scale"]
         key = (s.data_ptr(), s._version)
         cache = self.__dict__.get("_logp_cache")
         if cache is None or cache[0] != key:
             value = float(s.log().sum()) - s.numel() * _LOGP_CONST
-            cache = self.__dict__["_logp_cache"] = (key, value)
+            cache = self.__dict__["_logp_cache"] = (key, scalar(value))
         return cache[1]
 
     def act_numpy(self, obs: np.ndarray, deterministic: bool) -> np.ndarray | None:
@@ -260,7 +314,9 @@ class DeterministicActor(_Scaled):
         self.net = mlp(self.encoder.out_dim, hidden_sizes, act_dim, output_activation=nn.Tanh)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.net(self.encoder(obs)).float() * self.action_scale + self.action_bias
+        mods, b = self._modules, self._buffers
+        h = run(mods["net"], run(mods["encoder"], obs)).float()
+        return h * b["action_scale"] + b["action_bias"]
 
     def deterministic(self, obs: torch.Tensor) -> torch.Tensor:
         return self(obs)
@@ -280,7 +336,9 @@ class EnsembleCritic(nn.Module):
         self.q = mlp(self.encoder.out_dim + act_dim, hidden_sizes, 1, ensemble=ensemble)
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
-        return self.q(torch.cat([self.encoder(obs), act], dim=-1)).squeeze(-1).float()
+        mods = self._modules
+        x = torch.cat([run(mods["encoder"], obs), act], dim=-1)
+        return run(mods["q"], x).squeeze(-1).float()
 
     def min_q(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
         """``min_e Q_e(s, a)`` of shape ``(B,)``, the same values as ``self(obs, act).min(0)``.
@@ -292,11 +350,11 @@ class EnsembleCritic(nn.Module):
         256×256×256 product and half of two ReLU masks fewer per SAC update, which
         measured 3% faster (Pendulum, interleaved A/B on the same state).
         """
-        feat = self.encoder(obs)
-        layers = list(self.q)
+        feat = run(self._modules["encoder"], obs)
+        layers = list(self._modules["q"]._modules.values())
         kinds = [type(m) for m in layers]
         plain = kinds == [BatchedLinear, nn.ReLU] * (len(layers) // 2) + [BatchedLinear]
-        params = [t for m in layers[::2] for t in (m.weight, m.bias)]
+        params = [t for m in layers[::2] for t in (m._parameters["weight"], m._parameters["bias"])]
         if not plain or any(p.requires_grad for p in params) or feat.requires_grad:
             return self(obs, act).min(0).values
         return _FrozenMinQ.apply(feat, act, *params)

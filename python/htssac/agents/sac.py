@@ -23,9 +23,31 @@ from torch.nn import functional as F
 from htssac.layout import HistoryLayout
 
 from .buffer import Batch
-from .networks import EnsembleCritic, SquashedGaussianActor
+from .networks import EnsembleCritic, SquashedGaussianActor, scalar
 
 PRECISIONS = ("fp32", "bf16")
+
+
+def _fused_adam_state(state: dict, params: list[torch.Tensor]):
+    """``(counter, (steps, exp_avgs, exp_avg_sqs))`` of an Adam state, for the fused call.
+
+    The per-parameter step counters are made 0-d views of one tensor (``counter``), with
+    their values, so that one ``add_`` advances them all: ``torch._foreach_add_`` over the
+    6-7 counters of a SAC optimiser is a loop of as many ``add_`` calls on CPU, each
+    converting the Python 1 to a tensor (8-9 µs measured, against 2 µs for one ``add_``).  The
+    kernel reads the same values through the views; ``state_dict`` and ``opt.step()`` see
+    ordinary step tensors.  ``counter`` is ``None`` (and the counters are left alone) where
+    they differ in device or dtype.
+    """
+    st = [state[p] for p in params]
+    steps = [s["step"] for s in st]
+    counter = None
+    if len({(t.device, t.dtype, t.dim()) for t in steps}) == 1 and steps[0].dim() == 0:
+        counter = torch.stack(steps)
+        for i, s in enumerate(st):
+            s["step"] = counter[i]
+        steps = [s["step"] for s in st]
+    return counter, (steps, [s["exp_avg"] for s in st], [s["exp_avg_sq"] for s in st])
 
 
 class OffPolicyAgent:
@@ -83,12 +105,13 @@ class OffPolicyAgent:
             # the state lists, rebuilt only when the state is (load_state_dict replaces it)
             cache = self.__dict__.setdefault("_adam_lists", {}).get(id(opt))
             if cache is None or cache[0] is not state:
-                st = [state[p] for p in params]
-                lists = tuple([s[k] for s in st] for k in ("step", "exp_avg", "exp_avg_sq"))
-                cache = self._adam_lists[id(opt)] = (state, lists)
-            steps, exp_avgs, exp_avg_sqs = cache[1]
+                cache = self._adam_lists[id(opt)] = (state, *_fused_adam_state(state, params))
+            _, counter, (steps, exp_avgs, exp_avg_sqs) = cache
             beta1, beta2 = group["betas"]
-            torch._foreach_add_(steps, 1)
+            if counter is not None:
+                counter.add_(1)  # every parameter's step counter, one op
+            else:
+                torch._foreach_add_(steps, 1)
             torch._fused_adam_(
                 params, grads, exp_avgs, exp_avg_sqs, [], steps, amsgrad=False,
                 lr=group["lr"], beta1=beta1, beta2=beta2, weight_decay=0.0, eps=group["eps"],
@@ -233,10 +256,10 @@ class SAC(OffPolicyAgent):
             a2, logp2 = self.actor.sample(b.next_obs)
             q_next = self.critic_target(b.next_obs, a2).min(0).values
             q_next = torch.addcmul(q_next, alpha, logp2, value=-1.0)
-            y = torch.addcmul(b.rew, 1.0 - b.terminated, q_next, value=self.gamma)
+            y = torch.addcmul(b.rew, scalar(1.0) - b.terminated, q_next, value=self.gamma)
         with self._amp():
             q = self.critic(b.obs, b.act)  # (2, B)
-        q_loss = F.mse_loss(q, y.expand_as(q)) * q.shape[0]  # Σ_i mean (Q_i − y)²
+        q_loss = F.mse_loss(q, y.expand_as(q)) * scalar(q.shape[0])  # Σ_i mean (Q_i − y)²
         q_loss.backward()
         self._step(self.critic_opt)
 
@@ -250,7 +273,8 @@ class SAC(OffPolicyAgent):
         pi_loss = (alpha * logp - q_pi).mean()
         loss = pi_loss
         if self.auto_entropy:
-            loss = loss - (self.log_alpha * (logp.detach() + self.target_entropy)).mean()
+            entropy_gap = logp.detach() + scalar(self.target_entropy)
+            loss = loss - (self.log_alpha * entropy_gap).mean()
         loss.backward()
         self._step(self.actor_opt)
 
