@@ -162,7 +162,9 @@ def main() -> None:
     for n_s in (1_000, 10_000, 100_000, 1_000_000):
         xs = rng.normal(size=n_s)
         ys = xs + rng.normal(size=n_s)
-        reps = args.repeats if n_s <= 100_000 else 1
+        # best of 3 at 10⁶ too: the first call of a process at that size pays for
+        # faulting in ~160 MiB of fresh memory (2–3× the steady time on this machine)
+        reps = args.repeats if n_s <= 100_000 else min(args.repeats, 3)
         t1 = best_of(knnmi.mutual_info, reps, xs, ys, threads=1)
         ta = best_of(knnmi.mutual_info, reps, xs, ys)
         if n_s <= 100_000:
