@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 from collections.abc import Sequence
@@ -284,20 +285,26 @@ class SquashedGaussianActor(_Scaled):
         return np.tanh(mean) * scale + bias
 
     def _np_params(self):
-        mods = list(self.net)
-        kinds = [type(m) for m in mods]
-        plain = kinds == [nn.Linear, nn.ReLU] * (len(mods) // 2)
-        if not (plain and isinstance(self.encoder, FlatEncoder)):
-            return None
-        linears = [*mods[::2], self.head]
-        tensors = [t for m in linears for t in (m.weight, m.bias)]
-        tensors += [self.action_scale, self.action_bias]
-        key = tuple(t.data_ptr() for t in tensors)
+        # validity key: the modules themselves and the memory of their tensors, read
+        # straight from the module dicts (a cache hit costs ~3 µs; walking the modules
+        # through Module.__getattr__ took ~9 µs, ~40 right after an update)
+        mods, bufs = self._modules, self._buffers
+        layers = (*mods["net"]._modules.values(), mods["head"])
+        tensors = [t for m in layers for t in m._parameters.values() if t is not None]
+        tensors += [bufs["action_scale"], bufs["action_bias"]]
+        key = (mods["encoder"], *layers, *[t.data_ptr() for t in tensors])
         cache = self.__dict__.get("_np_cache")
         if cache is not None and cache[0] == key:
             return cache[1]
+        kinds = [type(m) for m in layers]
+        plain = kinds == [nn.Linear, nn.ReLU] * (len(layers) // 2) + [nn.Linear]
         params = None
-        if all(t.device.type == "cpu" and t.dtype == torch.float32 for t in tensors):
+        if (
+            plain
+            and isinstance(mods["encoder"], FlatEncoder)
+            and all(m.bias is not None for m in layers[::2])
+            and all(t.device.type == "cpu" and t.dtype == torch.float32 for t in tensors)
+        ):
             arrays = [t.detach().numpy() for t in tensors]
             pairs = list(zip(arrays[:-2:2], arrays[1:-2:2], strict=True))
             params = (pairs[:-1], pairs[-1], arrays[-2], arrays[-1])
@@ -385,26 +392,32 @@ class _FrozenMinQ(torch.autograd.Function):
     def backward(ctx, g):  # type: ignore[override]
         member, *rest = ctx.saved_tensors
         acts, params = rest[: ctx.n_acts], rest[ctx.n_acts :]
-        weights = params[::2]
+        # per layer, the members' transposed weights and saved activations, as views
+        wts = [w.transpose(1, 2).unbind(0) for w in params[::2]]  # (out, in) each
+        hs = [h.unbind(0) for h in acts]
+        # rows grouped by minimising member, ascending within a member (as nonzero gives)
+        order = member.argsort(stable=True)
+        counts = member.bincount(minlength=len(wts[0])).tolist()
         enabled, dtype, dev = ctx.amp
+        amp = torch.autocast(dev, dtype=dtype) if enabled else contextlib.nullcontext()
         ga = None
-        with torch.autocast(dev, dtype=dtype, enabled=enabled):
-            for e in range(weights[0].shape[0]):
-                rows = (member == e).nonzero().squeeze(1)
-                if rows.numel() == 0:
+        with amp:
+            for e, rows in enumerate(order.split(counts)):
+                if counts[e] == 0:
                     continue
                 d = g.index_select(0, rows).unsqueeze(1)  # (n_e, 1)
-                for j in range(len(weights) - 1, -1, -1):
-                    w = weights[j][e]  # (in, out)
+                for j in range(len(wts) - 1, -1, -1):
+                    w = wts[j][e]
                     if j == 0:
-                        w = w[ctx.feat_dim :]
-                    d = d * w.t() if d.shape[1] == 1 else d.mm(w.t())
+                        w = w[:, ctx.feat_dim :]
+                    d = d * w if d.shape[1] == 1 else d.mm(w)
                     if j > 0:
-                        h = acts[j - 1][e].index_select(0, rows)
-                        d = torch.ops.aten.threshold_backward(d, h, 0)
+                        d = torch.ops.aten.threshold_backward(
+                            d, hs[j - 1][e].index_select(0, rows), 0
+                        )
                 if ga is None:
                     ga = g.new_zeros(g.shape[0], d.shape[1])
-                ga.index_copy_(0, rows, d.to(ga.dtype))
+                ga.index_copy_(0, rows, d if d.dtype == ga.dtype else d.to(ga.dtype))
         return (None, ga, *([None] * len(params)))
 
 

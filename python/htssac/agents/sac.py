@@ -254,7 +254,7 @@ class SAC(OffPolicyAgent):
         alpha = self.log_alpha.detach().exp()
         with torch.no_grad(), self._amp():
             a2, logp2 = self.actor.sample(b.next_obs)
-            q_next = self.critic_target(b.next_obs, a2).min(0).values
+            q_next = self.critic_target(b.next_obs, a2).amin(0)
             q_next = torch.addcmul(q_next, alpha, logp2, value=-1.0)
             y = torch.addcmul(b.rew, scalar(1.0) - b.terminated, q_next, value=self.gamma)
         with self._amp():

@@ -86,7 +86,7 @@ class TD3(OffPolicyAgent):
                 lo = self.actor.action_bias - self.actor.action_scale
                 hi = self.actor.action_bias + self.actor.action_scale
                 a2 = torch.maximum(torch.minimum(a2, hi), lo)
-            q_next = self.critic_target(b.next_obs, a2).min(0).values
+            q_next = self.critic_target(b.next_obs, a2).amin(0)
             y = b.rew + self.gamma * (1.0 - b.terminated) * q_next
         with self._amp():
             q = self.critic(b.obs, b.act)
