@@ -402,7 +402,7 @@ class _FrozenMinQ(torch.autograd.Function):
         amp = torch.autocast(dev, dtype=dtype) if enabled else contextlib.nullcontext()
         ga = None
         with amp:
-            for e, rows in enumerate(order.split(counts)):
+            for e, rows in enumerate(order.split_with_sizes(counts)):
                 if counts[e] == 0:
                     continue
                 d = g.index_select(0, rows).unsqueeze(1)  # (n_e, 1)
