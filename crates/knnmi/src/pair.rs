@@ -21,7 +21,9 @@ use crate::digamma::DigammaTable;
 use crate::ksg::Algorithm;
 use crate::matrix::is_constant;
 use crate::parallel::map_range;
-use crate::search::{partition_point_by, partition_point_fast, sort_by_value};
+use crate::search::{
+    from_sortable_bits, partition_point_by, partition_point_fast, sort_by_value, sortable_bits,
+};
 
 /// Buckets larger than this are sorted by radix instead of insertion.
 const INSERTION_LIMIT: usize = 24;
@@ -83,11 +85,11 @@ impl SortedAxis {
         }
         // the buckets are filled with integer keys of the values' total order, so that
         // the insertion pass below compares integers
-        let mut keys = vec![0i64; n];
+        let mut keys = vec![0u64; n];
         let mut cursor = axis.first[..nb].to_vec();
         for (i, (&v, &b)) in values.iter().zip(&buckets).enumerate() {
             let slot = &mut cursor[b as usize];
-            keys[*slot as usize] = total_order_key(v);
+            keys[*slot as usize] = sortable_bits(v);
             axis.order[*slot as usize] = i as u32;
             *slot += 1;
         }
@@ -97,11 +99,11 @@ impl SortedAxis {
                 let (a, z) = (axis.first[b] as usize, axis.first[b + 1] as usize);
                 if z - a > INSERTION_LIMIT {
                     let mut pairs: Vec<(f64, u32)> = (a..z)
-                        .map(|p| (value_of_key(keys[p]), axis.order[p]))
+                        .map(|p| (from_sortable_bits(keys[p]), axis.order[p]))
                         .collect();
                     sort_by_value(&mut pairs);
                     for (p, (v, i)) in (a..z).zip(pairs) {
-                        keys[p] = total_order_key(v);
+                        keys[p] = sortable_bits(v);
                         axis.order[p] = i;
                     }
                 }
@@ -110,7 +112,7 @@ impl SortedAxis {
         // buckets are in order, so no value ever moves past its bucket's start
         insertion_sort(&mut keys, &mut axis.order);
         for (slot, &key) in axis.values.iter_mut().zip(&keys) {
-            *slot = value_of_key(key);
+            *slot = from_sortable_bits(key);
         }
         for (pos, &i) in axis.order.iter().enumerate() {
             axis.rank[i as usize] = pos as u32;
@@ -198,23 +200,9 @@ impl SortedAxis {
     }
 }
 
-/// The integer whose order is `f64::total_cmp`'s order of the values (the same map that
-/// `total_cmp` applies: negative values get their magnitude bits flipped). An involution.
-#[inline]
-fn total_order_key(v: f64) -> i64 {
-    let b = v.to_bits() as i64;
-    b ^ (((b >> 63) as u64) >> 1) as i64
-}
-
-/// The value of a [`total_order_key`].
-#[inline]
-fn value_of_key(key: i64) -> f64 {
-    f64::from_bits((key ^ (((key >> 63) as u64) >> 1) as i64) as u64)
-}
-
 /// Stable insertion sort of `keys`, carrying `order` along (the input is nearly sorted:
 /// cost N plus the number of inversions).
-fn insertion_sort(keys: &mut [i64], order: &mut [u32]) {
+fn insertion_sort(keys: &mut [u64], order: &mut [u32]) {
     for i in 1..keys.len() {
         if keys[i - 1] <= keys[i] {
             continue;

@@ -261,13 +261,16 @@ pub fn partition_point_fast(v: &[f64], pred: impl Fn(f64) -> bool) -> usize {
 /// The order of `f64::total_cmp` as unsigned integers (flip the sign bit of positive
 /// numbers, every bit of negative ones).
 #[inline]
-fn sortable_bits(v: f64) -> u64 {
+pub(crate) fn sortable_bits(v: f64) -> u64 {
+    // negative values: every bit flipped; the others: the sign bit set (branch-free)
     let b = v.to_bits();
-    if b >> 63 == 1 {
-        !b
-    } else {
-        b | (1 << 63)
-    }
+    b ^ ((((b as i64) >> 63) as u64) | (1 << 63))
+}
+
+/// The value whose [`sortable_bits`] are `key`.
+#[inline]
+pub(crate) fn from_sortable_bits(key: u64) -> f64 {
+    f64::from_bits(key ^ ((((!key as i64) >> 63) as u64) | (1 << 63)))
 }
 
 /// Sort `(value, index)` pairs by value in `total_cmp` order: an LSD radix sort on the
