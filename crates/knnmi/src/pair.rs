@@ -526,6 +526,9 @@ where
         } else {
             &[]
         };
+        // not `strips.near`: that places a query after the equal keys of earlier y-rank,
+        // and with ties at the k-th distance the set of k found (algorithm 2's extents)
+        // depends on where a scan starts, so this path keeps its first-equal-key places
         let (mut lp, mut rp) = (0usize, 0usize);
         let mut scratch = S::default();
         own.iter()
