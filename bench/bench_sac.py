@@ -6,7 +6,9 @@ tau 0.005), learning rate 3e-4, the same torch thread count.  Two figures per li
 
 * env steps/s: wall time of a training run of ``--steps`` steps (updates from step
   ``--warmup`` on; the random warm-up steps are excluded from the timing), i.e.
-  environment stepping + action selection + replay + one update per step;
+  environment stepping + action selection + replay + one update per step, for each
+  update schedule of ``--update-every``: ``K`` updates after every ``K`` steps (SB3
+  ``train_freq=K, gradient_steps=K``; htssac ``update_every=K``, whose default is 50);
 * updates/s: the bare gradient-update loop on a filled buffer.
 
 Both libraries run under the same glibc malloc settings, the ones htssac's trainer sets
@@ -15,6 +17,7 @@ process-wide (``htssac.training.loop.keep_freed_memory``); they are set first th
 Usage::
 
     OMP_NUM_THREADS=1 PYTHONPATH=python python bench/bench_sac.py --steps 3000
+    OMP_NUM_THREADS=2 PYTHONPATH=python python bench/bench_sac.py --threads 2 --update-every 1
     python bench/bench_sac.py --envs Pendulum-v1 --steps 2000 --updates 1000 --json out.json
 """
 
@@ -41,7 +44,7 @@ def _env_kwargs(env_id: str) -> dict:
 
 # ----- htssac -------------------------------------------------------------------------------------
 def htssac_steps_per_s(
-    env_id: str, warmup: int, steps: int, seed: int, precision: str = "fp32"
+    env_id: str, warmup: int, steps: int, seed: int, precision: str = "fp32", every: int = 1
 ) -> np.ndarray:
     """Env steps/s of ``htssac.training.train`` over the updating part of a run.
 
@@ -54,9 +57,10 @@ def htssac_steps_per_s(
         cfg = TrainConfig(
             algo="sac", env_id=env_id, total_steps=total, steps_per_epoch=total,
             hidden_sizes=HIDDEN, batch_size=BATCH, lr=3e-4, polyak=0.995,
-            start_steps=warmup, update_after=warmup, update_every=1,
+            start_steps=warmup, update_after=warmup, update_every=every,
             replay_size=max(total, 10_000), eval_episodes=0, save_replay=False,
             progress=False, seed=seed, device="cpu", env_options={}, precision=precision,
+            torch_threads=torch.get_num_threads(),  # the trainer sets its own count
         )  # fmt: skip
         with tempfile.TemporaryDirectory() as d:
             t, c = time.perf_counter(), time.process_time()
@@ -96,20 +100,20 @@ def htssac_updates_per_s(
 
 
 # ----- Stable-Baselines3 ------------------------------------------------------------------------
-def _sb3_model(env_id: str, warmup: int, seed: int):
+def _sb3_model(env_id: str, warmup: int, seed: int, every: int = 1):
     from stable_baselines3 import SAC as SB3SAC
 
     env = gym.make(env_id, **_env_kwargs(env_id))
     return SB3SAC(
         "MlpPolicy", env, learning_rate=3e-4, buffer_size=100_000, learning_starts=warmup,
-        batch_size=BATCH, tau=0.005, gamma=0.99, train_freq=1, gradient_steps=1,
+        batch_size=BATCH, tau=0.005, gamma=0.99, train_freq=every, gradient_steps=every,
         policy_kwargs={"net_arch": list(HIDDEN)}, seed=seed, device="cpu", verbose=0,
     )  # fmt: skip
 
 
-def sb3_steps_per_s(env_id: str, warmup: int, steps: int, seed: int) -> np.ndarray:
+def sb3_steps_per_s(env_id: str, warmup: int, steps: int, seed: int, every: int = 1) -> np.ndarray:
     def run(total: int) -> float:
-        model = _sb3_model(env_id, warmup, seed)
+        model = _sb3_model(env_id, warmup, seed, every)
         t, c = time.perf_counter(), time.process_time()
         model.learn(total_timesteps=total)
         out = np.array([time.perf_counter() - t, time.process_time() - c])
@@ -137,13 +141,20 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=3000)
     parser.add_argument("--updates", type=int, default=2000)
     parser.add_argument("--repeats", type=int, default=1, help="best of N (noisy machines)")
-    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads, both sides")
+    parser.add_argument(
+        "--update-every", type=int, nargs="+", default=[1, 50], metavar="K",
+        help="update schedules to time: K updates after every K steps (SB3 train_freq=K, "
+        "gradient_steps=K), i.e. one update per step on average; 50 is htssac's default",
+    )  # fmt: skip
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
         "--precisions", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16"]
     )
     parser.add_argument("--json", help="also write the figures to this JSON file")
     args = parser.parse_args()
+    if min(args.update_every) < 1 or args.steps < 1 or args.updates < 1 or args.threads < 1:
+        parser.error("--update-every, --steps, --updates and --threads must be positive")
 
     import htssac  # noqa: F401  (registers the Laikago env)
     from htssac.training.loop import keep_freed_memory
@@ -170,39 +181,51 @@ def main() -> None:
             continue
         best: dict[str, np.ndarray] = {}
         for _ in range(args.repeats):  # interleaved so that load changes hit both sides
-            figures = {
-                "sb3_updates_per_s": sb3_updates_per_s(env_id, args.updates, args.seed),
-                "sb3_steps_per_s": sb3_steps_per_s(env_id, args.warmup, args.steps, args.seed),
-            }
+            figures = {"sb3_updates_per_s": sb3_updates_per_s(env_id, args.updates, args.seed)}
+            for every in args.update_every:
+                figures[f"sb3_steps_per_s_every{every}"] = sb3_steps_per_s(
+                    env_id, args.warmup, args.steps, args.seed, every
+                )
             for prec in args.precisions:
                 figures[f"htssac_{prec}_updates_per_s"] = htssac_updates_per_s(
                     env_id, args.updates, args.seed, prec
                 )
-                figures[f"htssac_{prec}_steps_per_s"] = htssac_steps_per_s(
-                    env_id, args.warmup, args.steps, args.seed, prec
-                )
+                for every in args.update_every:
+                    figures[f"htssac_{prec}_steps_per_s_every{every}"] = htssac_steps_per_s(
+                        env_id, args.warmup, args.steps, args.seed, prec, every
+                    )
             for k, v in figures.items():
                 best[k] = np.maximum(best.get(k, 0.0), v)
         row: dict = {"env": env_id}
         for clock, i in (("wall", 0), ("cpu", 1)):
-            row[clock] = {k: float(v[i]) for k, v in best.items()}
+            r = row[clock] = {k: float(v[i]) for k, v in best.items()}
             for prec in args.precisions:
-                for what in ("steps", "updates"):
-                    row[clock][f"{prec}_{what}_ratio"] = (
-                        best[f"htssac_{prec}_{what}_per_s"][i] / best[f"sb3_{what}_per_s"][i]
+                r[f"{prec}_updates_ratio"] = (
+                    r[f"htssac_{prec}_updates_per_s"] / r["sb3_updates_per_s"]
+                )
+                for every in args.update_every:
+                    r[f"{prec}_steps_ratio_every{every}"] = (
+                        r[f"htssac_{prec}_steps_per_s_every{every}"]
+                        / r[f"sb3_steps_per_s_every{every}"]
                     )
         results.append(row)
         for clock in ("wall", "cpu"):
             r = row[clock]
             for prec in args.precisions:
                 print(
-                    f"{env_id} [{clock} clock, htssac {prec}]: env steps/s htssac "
-                    f"{r[f'htssac_{prec}_steps_per_s']:.1f} vs SB3 {r['sb3_steps_per_s']:.1f} "
-                    f"(x{r[f'{prec}_steps_ratio']:.2f}); updates/s htssac "
-                    f"{r[f'htssac_{prec}_updates_per_s']:.1f} vs SB3 "
+                    f"{env_id} [{clock} clock, {args.threads} thread(s), htssac {prec}]: "
+                    f"updates/s htssac {r[f'htssac_{prec}_updates_per_s']:.1f} vs SB3 "
                     f"{r['sb3_updates_per_s']:.1f} (x{r[f'{prec}_updates_ratio']:.2f})",
                     flush=True,
                 )
+                for every in args.update_every:
+                    print(
+                        f"    env steps/s, {every} update(s) every {every} step(s): htssac "
+                        f"{r[f'htssac_{prec}_steps_per_s_every{every}']:.1f} vs SB3 "
+                        f"{r[f'sb3_steps_per_s_every{every}']:.1f} "
+                        f"(x{r[f'{prec}_steps_ratio_every{every}']:.2f})",
+                        flush=True,
+                    )
     if args.json:
         with open(args.json, "w") as fh:
             json.dump({"machine": machine, "args": vars(args), "results": results}, fh, indent=2)

@@ -70,6 +70,33 @@ def test_buffer_sample_shapes_and_identity_fast_path():
         buf.sample(8, HistoryLayout.uniform(("x", "y", "z", "w"), 1))
 
 
+@pytest.mark.parametrize("lengths", [(1, 1, 1, 1), (3, 1, 2, 4)])
+def test_buffer_sample_batches_are_aligned_batches_in_bounded_chunks(monkeypatch, lengths):
+    import htssac.agents.buffer as buffer_module
+
+    monkeypatch.setattr(buffer_module, "_ROWS_PER_GATHER", 50)  # 3 batches of 16 a chunk
+    rng = np.random.default_rng(2)
+    layout = HistoryLayout(NAMES, lengths)
+    buf = ReplayBuffer(4, 1, 100, NAMES)
+    _fill(buf, _episodes(rng, [20, 20]))
+    batches = list(buf.sample_batches(7, 16, layout))
+    assert len(batches) == 7
+    for b in batches:
+        assert b.obs.shape == (16, layout.width) and b.act.shape == (16, 1)
+        # the reward of a transition is its global index, here also its row: every
+        # field of a batch comes from the same rows
+        rows = b.rew.long()
+        state, nxt = buf.histories(rows, layout)
+        torch.testing.assert_close(b.obs, state, rtol=0, atol=0)
+        torch.testing.assert_close(b.next_obs, nxt, rtol=0, atol=0)
+        torch.testing.assert_close(b.act[:, 0], torch.as_tensor(buf.act[rows.numpy(), 0]))
+    drawn = torch.cat([b.rew for b in batches])
+    assert buf.size == 40 and drawn.unique().numel() > 30  # fresh draws per batch
+    assert list(buf.sample_batches(0, 16, layout)) == []
+    with pytest.raises(ValueError, match="batch_size"):
+        list(buf.sample_batches(3, 0, layout))
+
+
 def test_buffer_save_is_design_npz_in_time_order(tmp_path):
     rng = np.random.default_rng(2)
     buf = ReplayBuffer(4, 1, 25, NAMES)

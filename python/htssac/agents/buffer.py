@@ -16,7 +16,7 @@ episode's first observation.  The next-state history is ``[next_obs_t, obs_t, ob
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,6 +25,8 @@ import torch
 
 from htssac.layout import HistoryLayout
 
+# rows gathered at once by ReplayBuffer.sample_batches (e.g. 32 batches of 256)
+_ROWS_PER_GATHER = 8192
 REPLAY_KEYS = ("obs", "act", "rew", "next_obs", "terminated", "truncated", "episode")
 
 
@@ -199,6 +201,27 @@ class ReplayBuffer:
         if self.device.type != "cpu":
             batch = Batch(*(t.to(self.device, non_blocking=True) for t in vars(batch).values()))
         return batch
+
+    def sample_batches(self, count: int, batch_size: int, layout: HistoryLayout) -> Iterator[Batch]:
+        """``count`` independent uniform mini-batches, gathered a few at a time.
+
+        The same distribution as ``count`` calls of :meth:`sample` while nothing is added
+        in between (as in the trainer's block of ``update_every`` updates), with one
+        ``randint`` and one gather per chunk instead of per batch: right after an update
+        the caches are cold and the five gathers of one batch cost ~80 µs, most of it per
+        call, not per row.  A chunk holds at most ``_ROWS_PER_GATHER`` rows (at least one
+        batch), so memory stays bounded for any ``count``; the batches are contiguous
+        slices of it.
+        """
+        if count < 0 or batch_size <= 0:
+            raise ValueError(f"need count >= 0 and batch_size > 0, got {count}, {batch_size}")
+        per_chunk = max(1, _ROWS_PER_GATHER // batch_size)
+        while count > 0:
+            n = min(count, per_chunk)
+            big = self.sample(n * batch_size, layout)
+            parts = [t.split(batch_size) for t in vars(big).values()]
+            yield from (Batch(*fields) for fields in zip(*parts, strict=True))
+            count -= n
 
     # ----- saving ---------------------------------------------------------------------
     def arrays(self) -> dict[str, np.ndarray]:

@@ -520,8 +520,9 @@ def _train_off_policy(config, out_dir, env, eval_env, layout, names, device, res
                 x = hist.push(obs)
 
             if step >= config.update_after and step % config.update_every == 0:
-                for _ in range(config.update_every):
-                    out = agent.update(buffer.sample(config.batch_size, layout))
+                batches = buffer.sample_batches(config.update_every, config.batch_size, layout)
+                for batch in batches:
+                    out = agent.update(batch)
                     for k, v in out.items():
                         loss_sum[k] = loss_sum[k] + v if k in loss_sum else v
                     n_updates += 1
