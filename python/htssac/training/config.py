@@ -76,7 +76,7 @@ class TrainConfig:
     seed: int = 0
     device: str = "auto"
     precision: str = "fp32"  # "bf16": bf16 autocast of the update matmuls (AMX / GPUs)
-    torch_threads: int = 0  # 0: one intra-op thread (fastest for 256-wide nets here)
+    torch_threads: int = 0  # 0: one intra-op thread, the safe choice on a shared machine
     progress: bool = True
 
     def __post_init__(self) -> None:

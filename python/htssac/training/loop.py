@@ -93,9 +93,10 @@ def resolve_device(config: TrainConfig) -> torch.device:
 
 
 def set_threads(config: TrainConfig) -> None:
-    # 256-wide layers at batch 256 gain little from intra-op threads, and on a shared
-    # 2-core machine a second OpenMP thread that spins against other processes made one
-    # SAC update ~10x slower (measured: 14 ms at 1 thread, 135 ms at 2 under load)
+    # One intra-op thread unless asked: on this project's 2-core machine a second thread
+    # made a Laikago SAC update 1.4x faster while nothing else ran (4.96 vs 6.98 ms), but
+    # 1.4x slower with one other busy process (10.3 vs 7.2 ms), and ~10x slower when both
+    # cores were busy (135 vs 14 ms), because OpenMP's threads wait for each other
     n = config.torch_threads or 1
     torch.set_num_threads(n)
 
