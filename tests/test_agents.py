@@ -312,6 +312,57 @@ def test_frozen_min_q_matches_autograd(encoder, lengths, hidden, precision):
     assert "MinBackward" in type(q.grad_fn).__name__
 
 
+@pytest.mark.parametrize(
+    "cls, kw, match",
+    [
+        (SAC, {"hidden_sizes": ()}, "hidden_sizes"),
+        (SAC, {"hidden_sizes": (-4,)}, "hidden_sizes"),
+        (DDPG, {"hidden_sizes": (0,)}, "hidden_sizes"),
+        (SAC, {"act_dim": 2}, "act_low must have shape"),
+        (SAC, {"act_low": np.array([1.0]), "act_high": np.array([-1.0])}, "below act_high"),
+        (SAC, {"gamma": 2.0}, "gamma"),
+        (SAC, {"polyak": 1.5}, "polyak"),
+        (SAC, {"act_dim": 0}, "act_dim"),
+        (SAC, {"device": "tpu"}, "unknown device"),
+        (SAC, {"layout": None}, "HistoryLayout"),
+        (TD3, {"policy_delay": 0}, "policy_delay"),
+        (PPO, {"minibatch_size": 0}, "minibatch_size"),
+        (PPO, {"gae_lambda": 5.0}, "gae_lambda"),
+    ],
+)
+def test_agent_arguments_are_checked(cls, kw, match):
+    args = {"layout": HistoryLayout.uniform(NAMES, 1), "act_dim": 1,
+            "act_low": np.array([-1.0]), "act_high": np.array([1.0])}  # fmt: skip
+    args.update(kw)
+    with pytest.raises(ValueError, match=match):
+        cls(args.pop("layout"), args.pop("act_dim"), args.pop("act_low"), args.pop("act_high"),
+            hidden_sizes=args.pop("hidden_sizes", (8,)), **args)  # fmt: skip
+
+
+@pytest.mark.parametrize("cls", [SAC, TD3, PPO])
+def test_acting_on_an_observation_of_the_wrong_width_is_a_clear_error(cls):
+    agent = cls(HistoryLayout.uniform(NAMES, 1), 1, np.array([-1.0]), np.array([1.0]),
+                hidden_sizes=(8,))  # fmt: skip
+    assert agent.act(np.zeros(4, np.float32)).shape == (1,)
+    for bad in (np.zeros(3, np.float32), np.zeros((2, 2, 4), np.float32)):
+        with pytest.raises(ValueError, match="width 4"):
+            agent.act(bad)
+
+
+def test_ppo_update_on_a_one_row_rollout_stays_finite():
+    from htssac.agents.ppo import RolloutStorage
+
+    layout = HistoryLayout.uniform(NAMES, 1)
+    agent = PPO(layout, 1, np.array([-1.0]), np.array([1.0]), hidden_sizes=(8,), minibatch_size=1)
+    obs = np.zeros((1, 4), np.float32)
+    a, raw, logp, v = agent.step(obs)
+    ro = RolloutStorage(1, 1, 4, 1)
+    ro.add(torch.as_tensor(obs), raw, logp, torch.ones(1), torch.zeros(1), v)
+    stats = agent.update(ro, agent.value(obs).cpu())
+    assert all(np.isfinite(v) for v in stats.values())
+    assert all(torch.isfinite(p).all() for p in agent.actor.parameters())
+
+
 def test_ppo_update_runs():
     from htssac.agents.ppo import RolloutStorage
 

@@ -197,6 +197,138 @@ def test_folder_without_checkpoint_trains_afresh(tmp_path):
     assert train(quick(total_steps=200).to_dict(), tmp_path / "run2")["step"] == 200
 
 
+def _snapshot(run: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(run)): p.read_bytes() for p in sorted(run.rglob("*")) if p.is_file()}
+
+
+@pytest.mark.parametrize(
+    "change, match",
+    [
+        ({"hidden_sizes": (64, 64)}, r"cannot change \['hidden_sizes'\]"),
+        ({"seed": 3}, r"cannot change \['seed'\]"),
+        ({"env_options": {"g": 5.0}}, r"cannot change \['env_options'\]"),
+        ({"total_steps": 100}, "already at step 200, beyond total_steps=100"),
+        ({"lr": float("nan")}, "lr must be finite"),
+    ],
+)
+def test_refused_resume_changes_nothing(tmp_path, change, match):
+    run = tmp_path / "run"
+    train(quick(total_steps=200), run)
+    before = _snapshot(run)
+    with pytest.raises(ValueError, match=match):
+        train(quick(total_steps=200).with_overrides(change, from_text=False), run, resume=True)
+    assert _snapshot(run) == before
+
+
+def test_resuming_a_finished_run_is_a_no_op(tmp_path, capsys):
+    run = tmp_path / "run"
+    first = train(quick(total_steps=200), run)
+    before = _snapshot(run)
+    again = train(quick(total_steps=200), run, resume=True)
+    assert _snapshot(run) == before
+    assert again["step"] == 200 and again["eval_return"] == first["eval_return"]
+    assert "already finished at step 200" in capsys.readouterr().err
+
+
+def test_resume_keeps_the_checkpoint_steps_tensorboard_point(tmp_path):
+    accumulator = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")
+    run = tmp_path / "run"
+    train(quick(total_steps=200, steps_per_epoch=100), run)
+    train(quick(total_steps=300, steps_per_epoch=100), run, resume=True)
+    acc = accumulator.EventAccumulator(str(run / "tensorboard"))
+    acc.Reload()
+    assert [e.step for e in acc.Scalars("train/steps_per_s")] == [100, 200, 300]
+
+
+def test_cli_resume_refuses_out_config_and_fixed_keys(tmp_path, capsys):
+    run = tmp_path / "run"
+    train(quick(total_steps=200), run)
+    before = _snapshot(run)
+    for extra in (["--out", str(tmp_path / "o")], ["--config", "c.toml"],
+                  ["--set", "env-id=MountainCarContinuous-v0"],
+                  ["--set", "env_options.g=5.0"], ["--set", "layout=x.json"]):  # fmt: skip
+        assert main(["train", "--resume", str(run), "--no-progress", *extra]) == 2, extra
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "error:" in err[0], (extra, err)
+    assert _snapshot(run) == before
+
+
+def test_cli_bad_run_folders_and_env_options_are_one_line(tmp_path, capsys):
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    base = ["train", "--env-id", "Pendulum-v1", "--no-progress", "--total-steps", "100"]
+    cases = [
+        (["--out", str(afile)], "is not a folder"),
+        (["--out", str(afile / "sub")], "is a file"),
+        (["--out", str(tmp_path / "r"), "--set", "env_options.foo=1"], "with options"),
+    ]
+    for extra, match in cases:
+        assert main([*base, *extra]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and match in err[0], err
+    bad = tmp_path / "bad"
+    (bad / "checkpoints").mkdir(parents=True)
+    (bad / "config.json").write_text("[1, 2]")
+    (bad / "checkpoints" / "latest.pt").write_bytes(b"")
+    assert main(["train", "--resume", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "expected a mapping" in err[0], err
+
+
+def test_config_types_are_strict_in_files_and_checked_in_python(tmp_path):
+    p = tmp_path / "c.toml"
+    for text, match in [
+        ('batch_size = "64"\n', "batch_size"),
+        ('gamma = "0.9"\n', "gamma"),
+        ("hidden_sizes = [64.7, 32]\n", "hidden_sizes"),
+        ("layout = 5\n", "layout"),
+    ]:
+        p.write_text(text)
+        with pytest.raises(ValueError, match=match):
+            TrainConfig.from_toml(p)
+    # --set text is read as a TOML value: "64" is the integer 64 there
+    assert TrainConfig().with_overrides({"batch_size": "64"}).batch_size == 64
+    with pytest.raises(ValueError, match="hidden_sizes"):
+        TrainConfig().with_overrides({"hidden_sizes": "[64.9]"})
+    for kw, match in [
+        ({"gamma": "0.9"}, "gamma"),
+        ({"device": None}, "device"),
+        ({"total_steps": 2.5}, "total_steps"),
+        ({"lr": float("inf")}, "lr must be finite"),
+        ({"alpha": float("nan")}, "alpha must be finite"),
+        ({"seed": -1}, "seed must be >= 0"),
+        ({"clip_ratio": -1.0}, "clip_ratio"),
+        ({"gae_lambda": 5.0}, "gae_lambda"),
+        ({"act_noise": -1.0}, "act_noise"),
+        ({"replay_size": 10}, "replay_size"),
+        ({"algo": "ppo", "total_steps": 301}, "multiple of n_envs"),
+    ]:
+        with pytest.raises(ValueError, match=match):
+            quick(**kw).validate()
+    with pytest.raises(ValueError, match="mapping"):
+        TrainConfig.from_dict([])  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="TrainConfig or a dict"):
+        train("not a config", tmp_path / "r")  # type: ignore[arg-type]
+
+
+def test_a_run_without_updates_says_so(tmp_path, capsys):
+    train(quick(total_steps=200, update_every=1000), tmp_path / "run")
+    assert "no gradient update will run" in capsys.readouterr().err
+
+
+def test_layout_json_lengths_must_be_whole_numbers(tmp_path):
+    p = tmp_path / "layout.json"
+    for data, match in [
+        ({"history_lengths": {"a": 1.7}}, "whole numbers"),
+        ({"history_lengths": {"a": True}}, "whole numbers"),
+        ({"history_lengths": {"a": "x"}}, "whole numbers"),
+        ({"channel_names": "ab", "history_lengths": {"a": 1}}, "list of channel names"),
+    ]:
+        p.write_text(json.dumps(data))
+        with pytest.raises(ValueError, match=match):
+            HistoryLayout.from_json(p)
+
+
 def test_kill_and_resume_loses_and_duplicates_nothing(tmp_path):
     run = tmp_path / "run"
     env = {**os.environ, "PYTHONPATH": str(ROOT / "python"), "OMP_NUM_THREADS": "1"}

@@ -95,7 +95,16 @@ class HistoryLayout:
         if not isinstance(lengths, Mapping):
             raise ValueError("'history_lengths' must map channel names to lengths")
         names = data.get("channel_names", list(lengths))
-        return cls.from_lengths(list(names), {str(k): int(v) for k, v in lengths.items()})
+        if isinstance(names, (str, bytes)) or not isinstance(names, Sequence):
+            raise ValueError("'channel_names' must be a list of channel names")
+        bad = {
+            k: v
+            for k, v in lengths.items()
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer))
+        }
+        if bad:
+            raise ValueError(f"history lengths must be whole numbers, got {bad}")
+        return cls.from_lengths(list(names), {str(k): v for k, v in lengths.items()})
 
     @classmethod
     def from_json(cls, source: str | os.PathLike[str]) -> HistoryLayout:

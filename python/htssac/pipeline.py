@@ -242,6 +242,10 @@ def run_pipeline(
         bad = [a for a in settings.baselines if a not in ALGOS]
         if bad:
             raise ValueError(f"unknown baseline algorithm(s) {bad}; valid: {list(ALGOS)}")
+        for algo in settings.baselines:  # refused now, not after hours of HTS-SAC
+            if algo != "hts-sac":
+                fields = dict(algo=algo, terrain="flat", seed=settings.seed)
+                _config(settings, **fields, total_steps=settings.hts_steps).validate()
     wanted = json.loads(json.dumps(settings.to_dict()))
     manifest_path = run / "pipeline.json"
     if manifest_path.is_file():

@@ -75,6 +75,8 @@ class ReplayBuffer:
     ) -> None:
         if capacity < 1:
             raise ValueError(f"replay capacity must be >= 1, got {capacity}")
+        if obs_dim < 1 or act_dim < 1:
+            raise ValueError(f"obs_dim and act_dim must be >= 1, got {obs_dim}, {act_dim}")
         self.obs_dim = int(obs_dim)
         self.act_dim = int(act_dim)
         self.capacity = int(capacity)
@@ -192,6 +194,8 @@ class ReplayBuffer:
         """A uniform random mini-batch with history vectors for ``layout``."""
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
         # while filling, rows 0..size-1 are the stored rows; once full, every row is
         rows = torch.randint(0, self.size, (batch_size,))
         obs, nxt = self.histories(rows, layout)

@@ -19,6 +19,14 @@ import torch
 
 from htssac.layout import HistoryLayout
 
+from .args import (
+    check_common,
+    check_obs,
+    in_range,
+    non_negative_float,
+    positive_float,
+    positive_int,
+)
 from .networks import GaussianActorCritic
 
 
@@ -64,10 +72,20 @@ class PPO:
         encoder: str = "flat",
         device: str | torch.device = "cpu",
     ) -> None:
-        self.device = torch.device(device)
-        self.actor = GaussianActorCritic(
-            layout, act_dim, tuple(hidden_sizes), act_low, act_high, encoder
-        ).to(self.device)
+        self.device, hs = check_common(
+            layout, act_dim, act_low, act_high, hidden_sizes, gamma, lr, device
+        )
+        in_range("gae_lambda", gae_lambda, 0.0, 1.0)
+        positive_float("clip_ratio", clip_ratio)
+        positive_int("epochs", epochs)
+        positive_int("minibatch_size", minibatch_size)
+        for name, value in (("ent_coef", ent_coef), ("vf_coef", vf_coef)):
+            non_negative_float(name, value)
+        positive_float("max_grad_norm", max_grad_norm)
+        self.obs_width = layout.width
+        self.actor = GaussianActorCritic(layout, act_dim, hs, act_low, act_high, encoder).to(
+            self.device
+        )
         self.opt = torch.optim.Adam(self.actor.parameters(), lr=lr, eps=1e-5, foreach=True)
         self.gamma, self.lam, self.clip = float(gamma), float(gae_lambda), float(clip_ratio)
         self.epochs, self.minibatch_size = int(epochs), int(minibatch_size)
@@ -94,6 +112,8 @@ class PPO:
 
     @torch.inference_mode()
     def act(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
+        """Action for one flat history vector (environment scale)."""
+        check_obs(obs, self.obs_width)
         x = torch.as_tensor(obs, dtype=torch.float32, device=self.device).unsqueeze(0)
         if deterministic:
             return self.actor.deterministic(x)[0].cpu().numpy()
@@ -130,7 +150,8 @@ class PPO:
                 logp = dist.log_prob(raw[idx]).sum(-1)
                 ratio = (logp - old_logp[idx]).exp()
                 a = adv[idx]
-                a = (a - a.mean()) / (a.std() + 1e-8)
+                if a.numel() > 1:  # one row (a last rollout of one step) has no spread
+                    a = (a - a.mean()) / (a.std() + 1e-8)
                 pi_loss = -torch.min(ratio * a, ratio.clamp(1 - self.clip, 1 + self.clip) * a)
                 pi_loss = pi_loss.mean()
                 v_loss = (self.actor.value(obs[idx]) - ret[idx]).pow(2).mean()

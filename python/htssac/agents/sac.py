@@ -22,6 +22,7 @@ from torch.nn import functional as F
 
 from htssac.layout import HistoryLayout
 
+from .args import check_common, check_obs, finite, in_range, positive_float
 from .buffer import Batch
 from .networks import EnsembleCritic, SquashedGaussianActor, scalar
 
@@ -159,6 +160,7 @@ class OffPolicyAgent:
     @torch.inference_mode()
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         """Action for one flat history vector (environment scale)."""
+        check_obs(obs, self.obs_width)
         x = torch.as_tensor(obs, dtype=torch.float32, device=self.device).unsqueeze(0)
         return self._act(x, deterministic)[0].cpu().numpy()
 
@@ -216,10 +218,16 @@ class SAC(OffPolicyAgent):
         device: str | torch.device = "cpu",
         precision: str = "fp32",
     ) -> None:
-        self.device = torch.device(device)
+        self.device, hs = check_common(
+            layout, act_dim, act_low, act_high, hidden_sizes, gamma, lr, device
+        )
+        in_range("polyak", polyak, 0.0, 1.0, high_open=True)
+        positive_float("alpha", alpha)
+        if target_entropy is not None:
+            finite("target_entropy", target_entropy)
         self._setup_precision(precision)
         self.gamma, self.polyak, self.lr = float(gamma), float(polyak), float(lr)
-        hs = tuple(hidden_sizes)
+        self.obs_width = layout.width
         self.actor = SquashedGaussianActor(layout, act_dim, hs, act_low, act_high, encoder).to(
             self.device
         )
@@ -239,6 +247,7 @@ class SAC(OffPolicyAgent):
 
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         """Action for one flat history vector (environment scale)."""
+        check_obs(obs, self.obs_width)
         a = self.actor.act_numpy(obs, deterministic) if np.ndim(obs) == 1 else None
         return super().act(obs, deterministic) if a is None else a
 

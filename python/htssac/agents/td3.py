@@ -15,6 +15,7 @@ import torch
 
 from htssac.layout import HistoryLayout
 
+from .args import check_common, in_range, non_negative_float, positive_int
 from .buffer import Batch
 from .networks import DeterministicActor, EnsembleCritic
 from .sac import OffPolicyAgent
@@ -42,10 +43,17 @@ class TD3(OffPolicyAgent):
         device: str | torch.device = "cpu",
         precision: str = "fp32",
     ) -> None:
-        self.device = torch.device(device)
+        self.device, hs = check_common(
+            layout, act_dim, act_low, act_high, hidden_sizes, gamma, lr, device
+        )
+        in_range("polyak", polyak, 0.0, 1.0, high_open=True)
+        for name, value in (("act_noise", act_noise), ("target_noise", target_noise)):
+            non_negative_float(name, value)
+        non_negative_float("noise_clip", noise_clip)
+        positive_int("policy_delay", policy_delay)
         self._setup_precision(precision)
         self.gamma, self.polyak, self.lr = float(gamma), float(polyak), float(lr)
-        hs = tuple(hidden_sizes)
+        self.obs_width = layout.width
         self.actor = DeterministicActor(layout, act_dim, hs, act_low, act_high, encoder).to(
             self.device
         )

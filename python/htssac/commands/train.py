@@ -91,15 +91,25 @@ def _overrides(args: argparse.Namespace) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     from htssac.training import TrainConfig, train
+    from htssac.training.config import normalize_key
 
     overrides = _overrides(args)
     if getattr(args, "resume", None):
         run_dir = Path(args.resume)
+        for flag in ("out", "config"):
+            if getattr(args, flag, None):
+                raise ValueError(
+                    f"--{flag} cannot be combined with --resume: a resumed run keeps its "
+                    "folder and its config.json (change settings with --set)"
+                )
         if not (run_dir / "config.json").is_file():
             raise FileNotFoundError(f"no run to resume in {run_dir} (config.json missing)")
-        fixed = {"algo", "layout", "env_id", "terrain", "encoder"} & set(overrides)
-        if fixed:
-            raise ValueError(f"cannot change {sorted(fixed)} of an existing run on resume")
+        # the run keeps its own layout.json; train() refuses the other settings a run
+        # cannot change (environment, networks, seed) by comparing with config.json
+        if "layout" in {normalize_key(k) for k in overrides}:
+            raise ValueError("cannot change ['layout'] of an existing run on resume")
+        # --no-progress holds for this invocation only, not for every later resume
+        overrides.setdefault("progress", True)
         config = TrainConfig.from_json(run_dir / "config.json").with_overrides(overrides)
         summary = train(config, run_dir, resume=True)
     else:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -91,8 +92,11 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], source: str = "config") -> TrainConfig:
-        """Build from a mapping; unknown keys raise ValueError naming ``source``."""
-        return cls().with_overrides(data, source=source)
+        """Build from a mapping of typed values (TOML, JSON, Python); unknown keys and
+        values of the wrong type raise ValueError naming ``source``."""
+        if not isinstance(data, dict):
+            raise ValueError(f"{source}: expected a mapping of settings, got {type(data).__name__}")
+        return cls().with_overrides(data, source=source, from_text=False)
 
     @classmethod
     def from_toml(cls, path: str | os.PathLike[str]) -> TrainConfig:
@@ -111,23 +115,40 @@ class TrainConfig:
 
     @classmethod
     def from_json(cls, path: str | os.PathLike[str]) -> TrainConfig:
-        return cls.from_dict(json.loads(Path(path).read_text()), source=str(path))
+        """Read a ``config.json`` (as a run folder holds it)."""
+        try:
+            data = json.loads(Path(path).read_text())
+        except OSError as exc:
+            raise ValueError(f"cannot read {path}: {exc.strerror or exc}") from None
+        except ValueError as exc:  # JSONDecodeError, UnicodeDecodeError
+            raise ValueError(f"{path}: invalid JSON: {exc}") from None
+        return cls.from_dict(data, source=str(path))
 
-    def with_overrides(self, overrides: dict[str, Any], source: str = "override") -> TrainConfig:
-        """A copy with ``overrides`` applied (values may be strings from ``--set``)."""
+    def with_overrides(
+        self, overrides: dict[str, Any], source: str = "override", from_text: bool = True
+    ) -> TrainConfig:
+        """A copy with ``overrides`` applied.
+
+        With ``from_text`` (``--set`` values) a string is read as a TOML value first, so
+        ``"64"`` is the integer 64; without it (TOML and JSON files, Python dicts) every
+        value must already have its field's type.
+        """
         names = self.field_names()
         data = self.to_dict()
         for key, value in overrides.items():
-            key = key.replace("-", "_")
+            key = normalize_key(key)
             if key.startswith("env_options."):
                 data["env_options"] = {
                     **data["env_options"],
-                    key.split(".", 1)[1]: _parse(value),
+                    key.split(".", 1)[1]: _parse(value) if from_text else value,
                 }
                 continue
             if key not in names:
                 raise ValueError(f"{source}: unknown config key {key!r}")
-            data[key] = _coerce(key, value)
+            try:
+                data[key] = _coerce(key, value, from_text)
+            except ValueError as exc:
+                raise ValueError(f"{source}: {exc}") from None
         return TrainConfig(**data)
 
     def to_dict(self) -> dict[str, Any]:
@@ -160,6 +181,14 @@ class TrainConfig:
 
     def validate(self) -> TrainConfig:
         """Raise one clear ValueError for a configuration that cannot run."""
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if not _has_type(f.name, value):
+                raise ValueError(f"config key {f.name!r}: bad value {value!r} (expected {f.type})")
+        for name, kind in _TYPES.items():
+            value = getattr(self, name)
+            if "float" in str(kind) and value is not None and not math.isfinite(value):
+                raise ValueError(f"{name} must be finite, got {value}")
         if self.algo not in ALGOS:
             raise ValueError(f"unknown algorithm {self.algo!r}; expected one of {ALGOS}")
         if self.encoder not in ENCODERS:
@@ -195,6 +224,26 @@ class TrainConfig:
             raise ValueError(f"precision must be fp32 or bf16, got {self.precision!r}")
         if self.torch_threads < 0:
             raise ValueError("torch_threads must be >= 0")
+        if self.seed < 0:
+            raise ValueError(f"seed must be >= 0, got {self.seed}")
+        for name in ["act_noise", "target_noise", "noise_clip", "ent_coef", "vf_coef"]:
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        for name in ["clip_ratio", "max_grad_norm"]:
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if not 0.0 <= self.gae_lambda <= 1.0:
+            raise ValueError(f"gae_lambda must be in [0, 1], got {self.gae_lambda}")
+        if self.algo == "ppo":
+            if self.steps % self.n_envs:
+                raise ValueError(
+                    f"ppo steps its {self.n_envs} environments together: total_steps "
+                    f"({self.steps}) must be a multiple of n_envs"
+                )
+        elif self.replay_size < self.batch_size:
+            raise ValueError(
+                f"replay_size ({self.replay_size}) must be at least batch_size ({self.batch_size})"
+            )
         return self
 
 
@@ -211,13 +260,49 @@ def _parse(value: Any) -> Any:
 _TYPES = {f.name: f.type for f in dataclasses.fields(TrainConfig)}
 
 
-def _coerce(key: str, value: Any) -> Any:
-    value = _parse(value)
+def normalize_key(key: str) -> str:
+    """A config key as the dataclass spells it (``--set env-id=...`` is ``env_id``)."""
+    return key.strip().replace("-", "_")
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _has_type(name: str, value: Any) -> bool:
+    """Whether ``value`` has the declared type of field ``name`` (as validate needs it)."""
+    kind = str(_TYPES[name])
+    if value is None:
+        return "None" in kind
+    if name == "hidden_sizes":
+        return isinstance(value, tuple) and all(_is_int(h) for h in value)
+    if kind.startswith("int"):
+        return _is_int(value)
+    if kind.startswith("float"):
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if kind == "bool":
+        return isinstance(value, bool)
+    if kind.startswith("str"):
+        return isinstance(value, str)
+    if kind.startswith("dict"):
+        return isinstance(value, dict)
+    return True
+
+
+def _coerce(key: str, value: Any, from_text: bool = True) -> Any:
+    if from_text:
+        value = _parse(value)
     kind = str(_TYPES[key])
     try:
+        if isinstance(value, str) and not kind.startswith("str") and not from_text:
+            raise TypeError  # a quoted number in a TOML or JSON file
         if key == "hidden_sizes":
-            if isinstance(value, int):
+            if _is_int(value):
                 value = [value]
+            if isinstance(value, str) or not all(
+                _is_int(v) or (isinstance(v, float) and v.is_integer()) for v in value
+            ):
+                raise TypeError
             return tuple(int(v) for v in value)
         if key == "env_options":
             if not isinstance(value, dict):
@@ -242,6 +327,8 @@ def _coerce(key: str, value: Any) -> Any:
                 raise TypeError
             return value
         if kind.startswith("str"):
+            if not isinstance(value, str) and not from_text:
+                raise TypeError
             return str(value)
     except (TypeError, ValueError):
         raise ValueError(f"config key {key!r}: bad value {value!r} (expected {kind})") from None

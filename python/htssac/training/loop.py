@@ -13,10 +13,12 @@ from __future__ import annotations
 
 import csv
 import ctypes
+import json
 import math
 import os
 import platform
 import shutil
+import sys
 import time
 from collections import deque
 from pathlib import Path
@@ -56,6 +58,10 @@ def make_env(config: TrainConfig) -> gym.Env:
         env = gym.make(config.env_id, **config.env_kwargs)
     except gym.error.Error as exc:
         raise ValueError(f"cannot make environment {config.env_id!r}: {exc}") from None
+    except TypeError as exc:  # an env_options key the environment does not take
+        raise ValueError(
+            f"cannot make environment {config.env_id!r} with options {config.env_kwargs}: {exc}"
+        ) from None
     if not isinstance(env.observation_space, gym.spaces.Box) or not isinstance(
         env.action_space, gym.spaces.Box
     ):
@@ -336,16 +342,30 @@ def build_agent(config: TrainConfig, layout: HistoryLayout, act_space, device):
 
 
 # ----- entry point ----------------------------------------------------------------------------
+# what a resumed run must keep: its environment (and world seed) and its networks
+FIXED_ON_RESUME = (
+    "algo", "env_id", "terrain", "env_options", "encoder", "hidden_sizes", "history", "seed",
+)  # fmt: skip
+
+
 def prepare_run(config: TrainConfig, out_dir: Path, resume: bool) -> TrainConfig:
     """Validate everything (config, env, layout, run folder) before any training starts."""
     out_dir = Path(out_dir)
     latest = out_dir / ck.CHECKPOINT_DIR / ck.LATEST
+    _check_run_folder(out_dir)
     if resume:
         if not (out_dir / "config.json").is_file():
             raise FileNotFoundError(f"no run to resume in {out_dir} (config.json missing)")
         if not latest.is_file():
             raise FileNotFoundError(
                 f"no checkpoint to resume in {out_dir}; train it afresh with --out"
+            )
+        saved = TrainConfig.from_json(out_dir / "config.json")
+        changed = [k for k in FIXED_ON_RESUME if getattr(saved, k) != getattr(config, k)]
+        if changed:
+            raise ValueError(
+                f"cannot change {changed} of the run in {out_dir} on resume "
+                "(train a new run with --out instead)"
             )
         # the run keeps its own copy of the layout, whatever happened to the original
         if config.layout and (out_dir / "layout.json").is_file():
@@ -356,6 +376,17 @@ def prepare_run(config: TrainConfig, out_dir: Path, resume: bool) -> TrainConfig
     if config.layout:
         config = config.with_overrides({"layout": str(Path(config.layout).resolve())})
     return config
+
+
+def _check_run_folder(out_dir: Path) -> None:
+    """The run folder must be (or become, under an existing folder) a directory."""
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ValueError(f"run folder {out_dir} exists and is not a folder")
+    parent = out_dir.absolute().parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ValueError(f"cannot create run folder {out_dir}: {parent} is a file")
 
 
 def train(
@@ -372,6 +403,8 @@ def train(
     out_dir = Path(out_dir)
     if isinstance(config, dict):
         config = TrainConfig.from_dict(config)
+    if not isinstance(config, TrainConfig):
+        raise ValueError(f"config must be a TrainConfig or a dict, got {type(config).__name__}")
     config = prepare_run(config, out_dir, resume)
     set_threads(config)
     keep_freed_memory()
@@ -385,20 +418,30 @@ def train(
             layout.check_fits(names)
         else:
             layout = resolve_layout(config, names)
-        out_dir.mkdir(parents=True, exist_ok=True)
-        if not resume:  # a folder killed before its first checkpoint starts afresh
-            shutil.rmtree(out_dir / "tensorboard", ignore_errors=True)
-        (out_dir / ck.CHECKPOINT_DIR).mkdir(exist_ok=True)
-        config.to_json(out_dir / "config.json")
-        layout.to_json(out_dir / "layout.json")
+        started = False
+
+        def begin() -> None:
+            """Write the run's files: called by the runner once it is sure to train (on
+            resume after the checkpoint has loaded), so a refused resume changes nothing."""
+            nonlocal started
+            out_dir.mkdir(parents=True, exist_ok=True)
+            if not resume:  # a folder killed before its first checkpoint starts afresh
+                shutil.rmtree(out_dir / "tensorboard", ignore_errors=True)
+            (out_dir / ck.CHECKPOINT_DIR).mkdir(exist_ok=True)
+            config.to_json(out_dir / "config.json")
+            layout.to_json(out_dir / "layout.json")
+            started = True
+
         eval_env = make_env(config) if config.eval_episodes and config.eval_steps else None
+        _note_if_no_updates(config)
         runner = _train_ppo if config.algo == "ppo" else _train_off_policy
         try:
-            return runner(config, out_dir, env, eval_env, layout, names, device, resume)
+            return runner(config, out_dir, env, eval_env, layout, names, device, resume, begin)
         except BaseException as exc:
-            step = _last_step(out_dir)
-            state = "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed"
-            ck.write_status(out_dir, state, step, config.steps, error=repr(exc)[:500])
+            if started:
+                step = _last_step(out_dir)
+                state = "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed"
+                ck.write_status(out_dir, state, step, config.steps, error=repr(exc)[:500])
             raise
     finally:
         env.close()
@@ -406,12 +449,33 @@ def train(
             eval_env.close()
 
 
+def _note_if_no_updates(config: TrainConfig) -> None:
+    """A run that will never update is legal (collecting random data) but rarely meant."""
+    if config.algo == "ppo":
+        return
+    k = config.update_every
+    first = -(-max(config.update_after, 1) // k) * k  # the loop updates at multiples of k
+    if first > config.steps:
+        print(
+            f"note: no gradient update will run: the first would come at step {first} "
+            f"(update_after={config.update_after}, update_every={k}), after "
+            f"total_steps={config.steps}",
+            file=sys.stderr,
+        )
+
+
+def _last_status(out_dir: Path) -> dict:
+    try:
+        status = json.loads((out_dir / "status.json").read_text())
+    except (OSError, ValueError):
+        return {}
+    return status if isinstance(status, dict) else {}
+
+
 def _last_step(out_dir: Path) -> int:
     try:
-        import json
-
-        return int(json.loads((out_dir / "status.json").read_text())["step"])
-    except (OSError, ValueError, KeyError):
+        return int(_last_status(out_dir)["step"])
+    except (KeyError, TypeError, ValueError):
         return 0
 
 
@@ -440,8 +504,24 @@ def _checkpoint(run_dir: Path, state: dict, buffer=None) -> None:
             p.unlink(missing_ok=True)
 
 
-def _summary(config, out_dir, step, wall, metrics) -> dict:
-    last = metrics.rows[-1] if metrics.rows else {}
+def _resume_point(state: dict, config: TrainConfig, out_dir: Path) -> dict | None:
+    """Check a loaded checkpoint against ``total_steps``: the summary of the finished run
+    when there is nothing left to do (nothing is written), else ``None``."""
+    step, total = int(state["step"]), config.steps
+    if step > total:
+        raise ValueError(
+            f"the run in {out_dir} is already at step {step}, beyond total_steps={total}"
+        )
+    if step < total:
+        return None
+    print(f"{out_dir}: already finished at step {step}; nothing to do", file=sys.stderr)
+    if _last_status(out_dir).get("state") != "finished":  # killed just before saying so
+        ck.write_status(out_dir, "finished", step, total)
+    return _summary(config, out_dir, step, state["wall_time_s"], state["metrics"])
+
+
+def _summary(config, out_dir, step, wall, rows: list[dict]) -> dict:
+    last = rows[-1] if rows else {}
     return {
         "run_dir": str(out_dir),
         "algo": config.algo,
@@ -453,7 +533,7 @@ def _summary(config, out_dir, step, wall, metrics) -> dict:
     }
 
 
-def _train_off_policy(config, out_dir, env, eval_env, layout, names, device, resume) -> dict:
+def _train_off_policy(config, out_dir, env, eval_env, layout, names, device, resume, begin):
     from htssac.agents import ReplayBuffer
 
     total = config.steps
@@ -463,6 +543,9 @@ def _train_off_policy(config, out_dir, env, eval_env, layout, names, device, res
     rng = np.random.default_rng(config.seed)
     if resume:
         state = ck.load_torch(out_dir / ck.CHECKPOINT_DIR / ck.LATEST, device)
+        finished = _resume_point(state, config, out_dir)
+        if finished is not None:
+            return finished
         agent.load_state_dict(state["agent"])
         buffer = ReplayBuffer.load(
             out_dir / ck.CHECKPOINT_DIR / state["buffer_file"], config.replay_size, device
@@ -478,7 +561,9 @@ def _train_off_policy(config, out_dir, env, eval_env, layout, names, device, res
         buffer = ReplayBuffer(obs_dim, len(low), config.replay_size, names, device)
         step, episode, epoch, wall0, rows = 0, 0, 0, 0.0, []
         recent = deque(maxlen=20)
-    metrics = MetricsLog(out_dir, rows, purge_step=step if resume else None)
+    begin()
+    # the epoch logged at the checkpoint's step is kept; what came after it is rolled back
+    metrics = MetricsLog(out_dir, rows, purge_step=step + 1 if resume else None)
     ck.write_status(out_dir, "running", step, total)
     every = config.checkpoint_every or config.steps_per_epoch
     meta = _meta(env, names, layout)
@@ -580,10 +665,10 @@ def _train_off_policy(config, out_dir, env, eval_env, layout, names, device, res
     if config.save_replay:
         buffer.save(out_dir / "replay.npz")
     ck.write_status(out_dir, "finished", step, total)
-    return _summary(config, out_dir, step, wall, metrics)
+    return _summary(config, out_dir, step, wall, metrics.rows)
 
 
-def _train_ppo(config, out_dir, env, eval_env, layout, names, device, resume) -> dict:
+def _train_ppo(config, out_dir, env, eval_env, layout, names, device, resume, begin):
     from htssac.agents.ppo import RolloutStorage
 
     total = config.steps
@@ -591,6 +676,9 @@ def _train_ppo(config, out_dir, env, eval_env, layout, names, device, resume) ->
     n_envs = config.n_envs
     if resume:
         state = ck.load_torch(out_dir / ck.CHECKPOINT_DIR / ck.LATEST, device)
+        finished = _resume_point(state, config, out_dir)
+        if finished is not None:
+            return finished
         agent.load_state_dict(state["agent"])
         ck.set_rng_state(state["rng"])
         step, epoch, it = state["step"], state["epoch"], state["iteration"]
@@ -600,7 +688,9 @@ def _train_ppo(config, out_dir, env, eval_env, layout, names, device, resume) ->
         ck.seed_everything(config.seed)
         step, epoch, it, wall0, rows = 0, 0, 0, 0.0, []
         recent = deque(maxlen=20)
-    metrics = MetricsLog(out_dir, rows, purge_step=step if resume else None)
+    begin()
+    # the epoch logged at the checkpoint's step is kept; what came after it is rolled back
+    metrics = MetricsLog(out_dir, rows, purge_step=step + 1 if resume else None)
     ck.write_status(out_dir, "running", step, total)
     every = config.checkpoint_every or config.steps_per_epoch
     meta = _meta(env, names, layout)
@@ -695,4 +785,4 @@ def _train_ppo(config, out_dir, env, eval_env, layout, names, device, resume) ->
         metrics.close()
     wall = wall0 + time.perf_counter() - t_start
     ck.write_status(out_dir, "finished", step, total)
-    return _summary(config, out_dir, step, wall, metrics)
+    return _summary(config, out_dir, step, wall, metrics.rows)
