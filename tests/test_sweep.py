@@ -51,6 +51,9 @@ def test_plan_runs_validation(tmp_path):
         plan_runs("hts-sac", "0", "flat", base_config=cfg)
     with pytest.raises(ValueError, match="unknown algorithm"):
         plan_runs("a2c", "0", "flat", base_config=cfg)
+    # a configuration train() would refuse is refused while planning, before any task
+    with pytest.raises(ValueError, match="multiple of n_envs"):
+        plan_runs("ppo", "0", "flat", base_config=cfg, total_steps=301)
 
 
 def test_sweep_failure_and_resume(tmp_path):

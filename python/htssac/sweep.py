@@ -122,6 +122,8 @@ def plan_runs(
                 if "progress" in fields and "progress" not in (overrides or {}):
                     over["progress"] = False
                 cfg = base_config.with_overrides(over)
+                if hasattr(cfg, "validate"):  # refused while planning, not inside a task
+                    cfg.validate()
                 specs.append(RunSpec(algo, terrain, seed, run_name(algo, terrain, seed), cfg))
     return specs
 
