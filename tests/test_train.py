@@ -311,6 +311,35 @@ def test_config_types_are_strict_in_files_and_checked_in_python(tmp_path):
         train("not a config", tmp_path / "r")  # type: ignore[arg-type]
 
 
+def test_a_run_folder_in_use_is_refused(tmp_path):
+    from htssac.training.loop import RunFolderLock
+
+    run = tmp_path / "run"
+    train(quick(total_steps=200), run)
+    before = _snapshot(run)
+    holder = RunFolderLock(run)  # as another process training into it would hold it
+    try:
+        with pytest.raises(ValueError, match="in use by another training process"):
+            train(quick(total_steps=300), run, resume=True)
+    finally:
+        holder.release()
+    assert _snapshot(run) == before
+    assert train(quick(total_steps=300), run, resume=True)["step"] == 300
+
+
+def test_replay_files_that_are_not_buffers_are_clear_errors(tmp_path):
+    from htssac.agents import ReplayBuffer
+
+    text = tmp_path / "notes.npz"
+    text.write_text("hello")
+    with pytest.raises(ValueError, match="not a replay .npz file"):
+        ReplayBuffer.load(text)
+    other = tmp_path / "other.npz"
+    np.savez(other, x=np.zeros(3))
+    with pytest.raises(ValueError, match="missing arrays"):
+        ReplayBuffer.load(other)
+
+
 def test_a_run_without_updates_says_so(tmp_path, capsys):
     train(quick(total_steps=200, update_every=1000), tmp_path / "run")
     assert "no gradient update will run" in capsys.readouterr().err

@@ -47,12 +47,17 @@ def read_json_source(source: str | os.PathLike[str], what: str) -> Any:
     """Parse JSON given as text (starting with ``{``) or as a file path; ``ValueError``
     naming ``what`` when the file is missing or the text is not JSON."""
     text = str(source)
+    name = what
     if not text.lstrip().startswith("{"):
         path = Path(source)
         if not path.is_file():
             raise ValueError(f"{what} file not found: {path}")
-        text = path.read_text()
+        name = f"{what} file {path}"
+        try:
+            text = path.read_text()
+        except UnicodeDecodeError:
+            raise ValueError(f"{name} is not a JSON text file") from None
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:
-        raise ValueError(f"{what} is not valid JSON: {exc}") from None
+        raise ValueError(f"{name} is not valid JSON: {exc}") from None

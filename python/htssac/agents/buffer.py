@@ -262,8 +262,19 @@ class ReplayBuffer:
         device: str | torch.device = "cpu",
     ) -> ReplayBuffer:
         """Read a replay ``.npz`` (pickles refused); the newest ``capacity`` rows are kept."""
+        path = Path(path)
+        if not path.is_file():
+            raise ValueError(f"replay file not found: {path}")
+        with open(path, "rb") as fh:
+            if fh.read(4) != b"PK\x03\x04":  # every .npz is a zip archive
+                raise ValueError(f"{path} is not a replay .npz file")
         with np.load(path, allow_pickle=False) as data:
+            missing = [k for k in (*REPLAY_KEYS, "channel_names") if k not in data]
+            if missing:
+                raise ValueError(f"{path}: not a replay buffer, missing arrays {missing}")
             obs = data["obs"]
+            if obs.ndim != 2 or data["act"].ndim != 2 or len(data["act"]) != len(obs):
+                raise ValueError(f"{path}: obs and act must be 2-D arrays of the same length")
             n, obs_dim = obs.shape
             act = data["act"]
             cap = int(capacity or max(n, 1))

@@ -4,7 +4,15 @@
 :class:`htssac.envs.laikago.LaikagoEnv`); this package imports PyBullet.
 """
 
+# ruff: noqa: E402  (PyBullet is imported first, quietly)
 from __future__ import annotations
+
+import sys
+
+from .quiet import c_output_silenced
+
+with c_output_silenced(sys.stderr):  # PyBullet announces its build time on import
+    import pybullet  # noqa: F401
 
 from .laikago import MAX_TILT, NOISE_STD, REWARDS, LaikagoEnv
 from .render import record_rollout, write_rollout

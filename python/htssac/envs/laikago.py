@@ -41,13 +41,10 @@ Conventions (DESIGN.md "Laikago environment"):
 
 from __future__ import annotations
 
-import contextlib
-import ctypes
 import inspect
 import math
-import os
 import sys
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -58,35 +55,11 @@ from gymnasium import spaces
 from pybullet_utils import bullet_client
 
 from ..channels import CHANNEL_NAMES
+from .quiet import c_output_silenced
 from .robots import PHYSICS_DT, ROBOTS, MotorModel, RobotSpec
 from .terrain import TERRAIN_NAMES, TERRAINS, Terrain, make_terrain
 
 REWARDS: tuple[str, ...] = ("dx", "dx_energy")
-
-
-@contextlib.contextmanager
-def _c_stdout_silenced() -> Iterator[None]:
-    """PyBullet's C code prints ``argv[0]=`` on every connection: keep stdout clean by
-    pointing file descriptor 1 at /dev/null meanwhile (C buffers flushed first)."""
-    try:
-        fd = sys.stdout.fileno()
-    except (AttributeError, OSError, ValueError):  # no real stdout (e.g. captured)
-        yield
-        return
-    libc = ctypes.CDLL(None)
-    sys.stdout.flush()
-    libc.fflush(None)
-    saved = os.dup(fd)
-    try:
-        with open(os.devnull, "wb") as null:
-            os.dup2(null.fileno(), fd)
-            try:
-                yield
-            finally:
-                libc.fflush(None)
-    finally:
-        os.dup2(saved, fd)
-        os.close(saved)
 
 
 NOISE_STD: dict[str, float] = {
@@ -299,7 +272,7 @@ class LaikagoEnv(gym.Env):
     # world
     # ===================================================================================
     def _connect(self) -> None:
-        with _c_stdout_silenced():
+        with c_output_silenced(sys.stdout):  # PyBullet prints argv[0]= on connecting
             self._client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
         c = self._client
         # Bound functions once: BulletClient builds a new partial on every attribute access.

@@ -406,6 +406,49 @@ def train(
     if not isinstance(config, TrainConfig):
         raise ValueError(f"config must be a TrainConfig or a dict, got {type(config).__name__}")
     config = prepare_run(config, out_dir, resume)
+    lock = RunFolderLock(out_dir)
+    try:
+        return _train_locked(config, out_dir, resume, lock)
+    finally:
+        lock.release()
+
+
+class RunFolderLock:
+    """An exclusive lock on ``RUN/.lock``, so that two processes never write one run.
+
+    ``flock`` locks belong to the open file and the kernel drops them when the process
+    ends, a kill included, so a killed run never leaves a stale lock behind.  Taken at
+    once when the folder exists, else by :meth:`acquire` after it is created; a no-op
+    where ``fcntl`` is missing (Windows).
+    """
+
+    def __init__(self, run_dir: Path) -> None:
+        self.run_dir, self.fd = run_dir, None
+        if run_dir.is_dir():
+            self.acquire()
+
+    def acquire(self) -> None:
+        if self.fd is not None:
+            return
+        try:
+            import fcntl
+        except ImportError:
+            return
+        fd = os.open(self.run_dir / ".lock", os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            raise ValueError(f"{self.run_dir} is in use by another training process") from None
+        self.fd = fd
+
+    def release(self) -> None:
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
+
+
+def _train_locked(config: TrainConfig, out_dir: Path, resume: bool, lock: RunFolderLock) -> dict:
     set_threads(config)
     keep_freed_memory()
     device = resolve_device(config)
@@ -425,6 +468,7 @@ def train(
             resume after the checkpoint has loaded), so a refused resume changes nothing."""
             nonlocal started
             out_dir.mkdir(parents=True, exist_ok=True)
+            lock.acquire()
             if not resume:  # a folder killed before its first checkpoint starts afresh
                 shutil.rmtree(out_dir / "tensorboard", ignore_errors=True)
             (out_dir / ck.CHECKPOINT_DIR).mkdir(exist_ok=True)
