@@ -224,8 +224,8 @@ class HistoryLayout:
             extra = sorted(set(self.channel_names) - set(channel_names))
             raise ValueError(
                 "layout does not fit the environment's channels"
-                + (f"; missing {missing}" if missing else "")
-                + (f"; unknown {extra}" if extra else "")
+                + (f"; missing {_few(missing)}" if missing else "")
+                + (f"; unknown {_few(extra)}" if extra else "")
                 + ("" if missing or extra else "; same names in another order")
             )
 
@@ -234,3 +234,10 @@ class HistoryLayout:
             f"HistoryLayout(width={self.width}, kept={len(self.kept_channels)}/"
             f"{self.n_channels}, max_length={self.max_length})"
         )
+
+
+def _few(names: list[str], shown: int = 6) -> str:
+    """A list of names for an error line: the first few and how many more."""
+    if len(names) <= shown:
+        return str(names)
+    return f"{names[:shown]} and {len(names) - shown} more ({len(names)} in all)"
