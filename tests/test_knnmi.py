@@ -254,3 +254,15 @@ def test_with_thresholds_matches_a_fresh_selection() -> None:
         base.with_thresholds({"theta_q": 1.0})
     with pytest.raises(ValueError):
         base.with_thresholds({}, tiers=[5, 1])
+
+
+def test_permutation_limits_and_huge_thread_counts():
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=200)
+    y = x + 0.5 * rng.normal(size=200)
+    # any thread count gives the same estimate; absurd ones are capped, not started
+    assert knnmi.mutual_info(x, y, threads=10**6) == knnmi.mutual_info(x, y, threads=1)
+    with pytest.raises(ValueError, match="block_length"):
+        knnmi.permutation_test(x, y, permutations=19, block_length=200)
+    with pytest.raises(ValueError, match="permutations must be in"):
+        knnmi.permutation_test(x, y, permutations=10**8)

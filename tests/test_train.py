@@ -340,6 +340,19 @@ def test_replay_files_that_are_not_buffers_are_clear_errors(tmp_path):
         ReplayBuffer.load(other)
 
 
+def test_top_level_help_and_selection_into_a_run_folder(tmp_path, capsys):
+    with pytest.raises(SystemExit) as done:
+        main(["--help"])
+    assert done.value.code == 0 and "compare" in capsys.readouterr().out
+    run = tmp_path / "run"
+    train(quick(total_steps=200), run)
+    before = _snapshot(run)
+    assert main(["select", str(run / "replay.npz"), "--out", str(run)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "training run folder" in err[0], err
+    assert _snapshot(run) == before
+
+
 def test_a_run_without_updates_says_so(tmp_path, capsys):
     train(quick(total_steps=200, update_every=1000), tmp_path / "run")
     assert "no gradient update will run" in capsys.readouterr().err

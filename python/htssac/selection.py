@@ -556,8 +556,11 @@ def run_selection(
     :func:`htssac.knnmi.select` (tests).  Returns a summary dict (also ``summary.json``).
     """
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    if (out / "checkpoints").is_dir() or (out / "status.json").is_file():
+        # its layout.json is the run's own: overwriting it would break the run
+        raise ValueError(f"{out} is a training run folder; write the selection elsewhere")
     data = buffer if isinstance(buffer, ReplayData) else load_replay(buffer, max_samples)
+    out.mkdir(parents=True, exist_ok=True)
     if isinstance(thresholds, str) and thresholds != "auto":
         raise ValueError(f"thresholds must be a dict, None or 'auto', got {thresholds!r}")
     if select_fn is None:

@@ -21,6 +21,11 @@ fn sequential() -> bool {
     SEQUENTIAL.with(|s| s.get())
 }
 
+/// The most workers a pool gets: four per CPU the process may use.
+fn max_threads() -> usize {
+    4 * std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
 /// Run `f` on a pool of `threads` workers (`None`: the global pool). One thread runs on
 /// the calling thread itself, with every parallel loop inside it sequential: no hand-off
 /// to a worker, which matters on a busy machine.
@@ -37,6 +42,12 @@ pub fn install<T: Send>(threads: Option<usize>, f: impl FnOnce() -> Result<T> + 
             "threads must be at least 1".into(),
         )),
         Some(t) => {
+            // results do not depend on the thread count, so a count beyond any use
+            // (each worker costs a stack and a start) is capped instead of honoured
+            let t = t.min(max_threads());
+            if t == 1 {
+                return install(Some(1), f);
+            }
             let pool = {
                 let mut map = pools().lock().unwrap_or_else(|e| e.into_inner());
                 match map.get(&t) {

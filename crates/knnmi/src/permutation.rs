@@ -103,6 +103,39 @@ pub(crate) fn summarize(estimate: f64, null: Vec<f64>) -> PermutationResult {
     }
 }
 
+/// The most permutations one test or selection accepts: 10⁷ already resolve p-values of
+/// 1e-7 and take hours; far larger counts only overflow the null's allocation.
+pub const MAX_PERMUTATIONS: usize = 10_000_000;
+
+/// The permutation count and block length of a test on the segments `seg` (one id per
+/// row, as [`crate::conditions`] builds them): a count in `1..=MAX_PERMUTATIONS`, and
+/// blocks shorter than the longest episode, since longer ones are never moved and the
+/// null would equal the estimate.
+pub(crate) fn check_permutations(seg: &[usize], permutations: usize, block: usize) -> Result<()> {
+    if permutations == 0 || permutations > MAX_PERMUTATIONS {
+        return Err(KnnmiError::InvalidArgument(format!(
+            "permutations must be in 1..={MAX_PERMUTATIONS}, got {permutations}"
+        )));
+    }
+    if block == 0 {
+        return Err(KnnmiError::InvalidArgument(
+            "block_length must be at least 1".into(),
+        ));
+    }
+    let longest = seg
+        .chunk_by(|a, b| a == b)
+        .map(<[usize]>::len)
+        .max()
+        .unwrap_or(0);
+    if block >= longest {
+        return Err(KnnmiError::InvalidArgument(format!(
+            "block_length ({block}) must be shorter than the longest episode ({longest} rows): \
+             blocks that long are never shuffled"
+        )));
+    }
+    Ok(())
+}
+
 /// Significance of I(X; Y) by shuffling Y in blocks (within episodes when given).
 pub fn permutation_test(
     x: &Matrix,
@@ -118,16 +151,6 @@ pub fn permutation_test(
             got: y.nrows(),
         });
     }
-    if perm.permutations == 0 {
-        return Err(KnnmiError::InvalidArgument(
-            "permutations must be at least 1".into(),
-        ));
-    }
-    if perm.block_length == 0 {
-        return Err(KnnmiError::InvalidArgument(
-            "block_length must be at least 1".into(),
-        ));
-    }
     opts.validate(x.nrows())?;
     if let Some(e) = episode {
         if e.len() != x.nrows() {
@@ -141,6 +164,7 @@ pub fn permutation_test(
     let xs = prepare(x, "x", opts.normalize)?;
     let ys = prepare(y, "y", opts.normalize)?;
     let seg = crate::conditions::segments(x.nrows(), episode);
+    check_permutations(&seg, perm.permutations, perm.block_length)?;
     parallel::install(opts.threads, || {
         let estimate = mi_prepared(&xs, &ys, opts.k, opts.algorithm);
         let null: Vec<f64> = parallel::map_range(perm.permutations, |p| {
@@ -153,4 +177,23 @@ pub fn permutation_test(
         });
         Ok(summarize(estimate, null))
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn permutation_counts_and_blocks_that_cannot_work_are_refused() {
+        let two_episodes = [0, 0, 0, 0, 1, 1, 1];
+        assert!(check_permutations(&two_episodes, 99, 3).is_ok());
+        for (perms, block) in [(0, 2), (MAX_PERMUTATIONS + 1, 2), (99, 0), (99, 4), (99, 9)] {
+            let err = check_permutations(&two_episodes, perms, block).unwrap_err();
+            let text = err.to_string();
+            assert!(
+                text.contains("permutations") || text.contains("block_length"),
+                "{text}"
+            );
+        }
+    }
 }

@@ -503,6 +503,7 @@ pub fn select(
                 });
             }
             let needed = (1.0 / alpha).ceil() as usize - 1;
+            crate::permutation::check_permutations(&seg, *permutations, block)?;
             if *permutations < needed.max(1) {
                 return Err(KnnmiError::InvalidArgument(format!(
                     "{permutations} permutations cannot reach alpha = {alpha}: use at least {}",

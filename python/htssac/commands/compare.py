@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-HELP = "compare runs: reward curves (80% bands), speed per terrain, yaw MSE, final rewards"
+HELP = "compare runs: reward curves (80%% bands), speed per terrain, yaw MSE, final rewards"
 DESCRIPTION = (
     "Read run folders (config.json, metrics.csv, status.json, eval/summary.csv) and write "
     "REPORT_DIR/report.md (and report.html) with reward curves and 80% confidence bands "

@@ -66,6 +66,12 @@ def load_policy(run_dir: str | os.PathLike[str], device: str = "cpu") -> Policy:
         high = np.asarray(meta["act_high"], np.float32)
 
     agent = build_agent(config, layout, _Box, torch.device(device))
-    agent.load_state_dict(state["agent"], policy_only=True)
+    try:
+        agent.load_state_dict(state["agent"], policy_only=True)
+    except RuntimeError as exc:  # e.g. layout.json replaced by another layout's
+        first = str(exc).strip().splitlines()[-1].strip()
+        raise ValueError(
+            f"{run_dir}: the checkpoint does not fit its config.json/layout.json ({first})"
+        ) from None
     agent.actor.eval()
     return Policy(agent, config, layout)
