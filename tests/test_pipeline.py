@@ -182,6 +182,14 @@ def test_pipeline_command_errors(tmp_path, capsys):
     assert cli.main(["pipeline", "--out", str(tmp_path / "p"), "--terrains", "moon"]) == 2
     assert cli.main(["pipeline", "--out", str(tmp_path / "p"), "--baselines", "sac,a2c"]) == 2
     assert "a2c" in capsys.readouterr().err
+    # a start refused before any work (here: a missing config file) does not bind the
+    # folder to its settings; the corrected command gets the next, real error
+    out = str(tmp_path / "q")
+    assert cli.main(["pipeline", "--out", out, "--config", str(tmp_path / "no.toml")]) == 2
+    assert "not found" in capsys.readouterr().err
+    assert cli.main(["pipeline", "--out", out, "--config", str(tmp_path / "no2.toml")]) == 2
+    err = capsys.readouterr().err
+    assert "not found" in err and "other settings" not in err
 
 
 def test_pipeline_with_baselines_fake_training(tmp_path):

@@ -353,6 +353,25 @@ def test_top_level_help_and_selection_into_a_run_folder(tmp_path, capsys):
     assert _snapshot(run) == before
 
 
+def test_damaged_checkpoints_and_bad_seeds_are_one_line(tmp_path, capsys):
+    run = tmp_path / "run"
+    train(quick(total_steps=200), run)
+    assert main(["evaluate", str(run), "--terrains", "flat", "--seed", "-1"]) == 2
+    assert "seed" in capsys.readouterr().err
+    assert main(["select", str(run / "replay.npz"), "--out", str(tmp_path / "s"),
+                 "--seed", "-1"]) == 2  # fmt: skip
+    assert "seed" in capsys.readouterr().err
+    npy = tmp_path / "obs.npy"
+    np.save(npy, np.zeros((20, 3)))
+    assert main(["select", str(npy), "--out", str(tmp_path / "s")]) == 2
+    assert "not a zip archive" in capsys.readouterr().err
+    latest = run / "checkpoints" / "latest.pt"
+    latest.write_bytes(latest.read_bytes()[:100])  # truncated
+    assert main(["evaluate", str(run), "--terrains", "flat"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "cannot read checkpoint" in err[0], err
+
+
 def test_a_run_without_updates_says_so(tmp_path, capsys):
     train(quick(total_steps=200, update_every=1000), tmp_path / "run")
     assert "no gradient update will run" in capsys.readouterr().err

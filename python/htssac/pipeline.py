@@ -251,9 +251,12 @@ def run_pipeline(
     if manifest_path.is_file():
         try:
             old = json.loads(manifest_path.read_text()).get("settings")
-        except ValueError:
+        except (ValueError, AttributeError):
             old = None
-        if old is not None and old != wanted:
+        # a start refused before any stage finished or any training checkpointed binds
+        # nothing: the corrected command runs with its own settings
+        started = any(stage_done(run, st) for st in STAGES) or any(run.glob("*/checkpoints/*"))
+        if old is not None and old != wanted and started:
             diff = sorted(k for k in set(old) | set(wanted) if old.get(k) != wanted.get(k))
             raise ValueError(
                 f"{run} holds a pipeline run with other settings ({', '.join(diff)}); "

@@ -22,6 +22,7 @@ from __future__ import annotations
 import itertools
 import math
 import os
+import zipfile
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -67,26 +68,29 @@ def load_replay(path: str | os.PathLike[str], max_samples: int | None = None) ->
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"replay buffer not found: {path}")
+    with open(path, "rb") as fh:
+        if fh.read(4) != b"PK\x03\x04":  # every .npz is a zip archive
+            raise ValueError(f"{path} is not a .npz replay buffer (not a zip archive)")
     try:
-        data = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as exc:
+        with np.load(path, allow_pickle=False) as npz:
+            data = {key: npz[key] for key in npz.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
         raise ValueError(f"{path} is not a readable .npz replay buffer: {exc}") from None
-    with data:
-        missing = [k for k in ("obs", "rew") if k not in data.files]
-        if missing:
-            raise ValueError(f"{path} has no {missing} array(s); keys: {sorted(data.files)}")
-        obs = np.asarray(data["obs"], dtype=np.float64)
-        rew = np.asarray(data["rew"], dtype=np.float64).reshape(-1)
-        if obs.ndim != 2 or obs.shape[0] != rew.shape[0]:
-            raise ValueError(f"{path}: obs {obs.shape} and rew {rew.shape} do not match")
-        if "episode" in data.files:
-            episode = np.asarray(data["episode"], dtype=np.int64).reshape(-1)
-        else:
-            episode = _episodes_from_flags(data, obs.shape[0])
-        if "channel_names" in data.files:
-            names = tuple(str(n) for n in data["channel_names"])
-        else:
-            names = tuple(f"x{i}" for i in range(obs.shape[1]))
+    missing = [k for k in ("obs", "rew") if k not in data]
+    if missing:
+        raise ValueError(f"{path} has no {missing} array(s); keys: {sorted(data)}")
+    obs = np.asarray(data["obs"], dtype=np.float64)
+    rew = np.asarray(data["rew"], dtype=np.float64).reshape(-1)
+    if obs.ndim != 2 or obs.shape[0] != rew.shape[0]:
+        raise ValueError(f"{path}: obs {obs.shape} and rew {rew.shape} do not match")
+    if "episode" in data:
+        episode = np.asarray(data["episode"], dtype=np.int64).reshape(-1)
+    else:
+        episode = _episodes_from_flags(data, obs.shape[0])
+    if "channel_names" in data:
+        names = tuple(str(n) for n in data["channel_names"])
+    else:
+        names = tuple(f"x{i}" for i in range(obs.shape[1]))
     if len(names) != obs.shape[1]:
         raise ValueError(f"{path}: {len(names)} channel names for {obs.shape[1]} columns")
     if max_samples is not None and max_samples > 0:
@@ -96,10 +100,10 @@ def load_replay(path: str | os.PathLike[str], max_samples: int | None = None) ->
     return ReplayData(obs, rew, episode, names, path)
 
 
-def _episodes_from_flags(data: Any, n: int) -> np.ndarray:
+def _episodes_from_flags(data: Mapping[str, np.ndarray], n: int) -> np.ndarray:
     done = np.zeros(n, dtype=bool)
     for key in ("terminated", "truncated", "done"):
-        if key in data.files:
+        if key in data:
             done |= np.asarray(data[key], dtype=bool).reshape(-1)[:n]
     return np.concatenate([[0], np.cumsum(done[:-1])]).astype(np.int64)
 
@@ -556,6 +560,11 @@ def run_selection(
     :func:`htssac.knnmi.select` (tests).  Returns a summary dict (also ``summary.json``).
     """
     out = Path(out_dir)
+    for name, value in (("seed", seed), ("permutations", permutations)):
+        if value is not None and (
+            isinstance(value, bool) or not isinstance(value, int) or value < 0
+        ):
+            raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
     if (out / "checkpoints").is_dir() or (out / "status.json").is_file():
         # its layout.json is the run's own: overwriting it would break the run
         raise ValueError(f"{out} is a training run folder; write the selection elsewhere")

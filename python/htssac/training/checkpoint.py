@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
 import random
 from pathlib import Path
 from typing import Any
@@ -49,7 +50,11 @@ def load_torch(path: Path, device: str | torch.device = "cpu") -> Any:
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint not found: {path}")
     # our own files: they hold numpy RNG states and plain dicts besides tensors
-    return torch.load(path, map_location=device, weights_only=False)
+    try:
+        return torch.load(path, map_location=device, weights_only=False)
+    except (RuntimeError, EOFError, OSError, ValueError, pickle.UnpicklingError) as exc:
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise ValueError(f"cannot read checkpoint {path}: {first}") from None
 
 
 def rng_state() -> dict[str, Any]:
