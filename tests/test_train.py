@@ -332,7 +332,7 @@ def test_replay_files_that_are_not_buffers_are_clear_errors(tmp_path):
 
     text = tmp_path / "notes.npz"
     text.write_text("hello")
-    with pytest.raises(ValueError, match="not a replay .npz file"):
+    with pytest.raises(ValueError, match="not a .npz replay buffer"):
         ReplayBuffer.load(text)
     other = tmp_path / "other.npz"
     np.savez(other, x=np.zeros(3))

@@ -61,3 +61,11 @@ def read_json_source(source: str | os.PathLike[str], what: str) -> Any:
         return json.loads(text)
     except json.JSONDecodeError as exc:
         raise ValueError(f"{name} is not valid JSON: {exc}") from None
+
+
+def require_npz(path: Path) -> None:
+    """ValueError unless ``path`` is a zip archive, as every ``.npz`` is (numpy's own
+    error for any other file speaks of pickled data)."""
+    with open(path, "rb") as fh:
+        if fh.read(4) != b"PK\x03\x04":
+            raise ValueError(f"{path} is not a .npz replay buffer (not a zip archive)")

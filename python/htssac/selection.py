@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from .fileio import require_npz
 from .layout import HistoryLayout
 from .report import (
     atomic_savefig,
@@ -68,9 +69,7 @@ def load_replay(path: str | os.PathLike[str], max_samples: int | None = None) ->
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"replay buffer not found: {path}")
-    with open(path, "rb") as fh:
-        if fh.read(4) != b"PK\x03\x04":  # every .npz is a zip archive
-            raise ValueError(f"{path} is not a .npz replay buffer (not a zip archive)")
+    require_npz(path)
     try:
         with np.load(path, allow_pickle=False) as npz:
             data = {key: npz[key] for key in npz.files}

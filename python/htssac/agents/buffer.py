@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from htssac.fileio import require_npz
 from htssac.layout import HistoryLayout
 
 # rows gathered at once by ReplayBuffer.sample_batches (e.g. 32 batches of 256)
@@ -265,9 +266,7 @@ class ReplayBuffer:
         path = Path(path)
         if not path.is_file():
             raise ValueError(f"replay file not found: {path}")
-        with open(path, "rb") as fh:
-            if fh.read(4) != b"PK\x03\x04":  # every .npz is a zip archive
-                raise ValueError(f"{path} is not a replay .npz file")
+        require_npz(path)
         with np.load(path, allow_pickle=False) as data:
             missing = [k for k in (*REPLAY_KEYS, "channel_names") if k not in data]
             if missing:
