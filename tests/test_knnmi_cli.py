@@ -86,6 +86,7 @@ def test_select_on_replay_npz(replay_file, tmp_path) -> None:
         ("mi", "{csv}", "--x", "x", "--y", "y", "--k", "0"),
         ("mi", "{bad}", "--x", "x", "--y", "y"),
         ("select", "{csv}"),
+        ("select", "{csv}", "--target", "y", "--json", "{csv}"),  # would overwrite the input
         ("frobnicate",),
     ],
 )

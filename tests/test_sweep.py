@@ -109,6 +109,10 @@ def test_sweep_command_errors(tmp_path, capsys):
     assert cli.main(["sweep", "--algos", "hts-sac", "--out", str(tmp_path / "s")]) == 2
     assert "layout" in capsys.readouterr().err
     assert cli.main(["sweep", "--algos", "sac", "--seeds", "x", "--out", str(tmp_path / "s")]) == 2
+    assert (
+        cli.main(["sweep", "--algos", "sac", "--seeds", "3-1", "--out", str(tmp_path / "s")]) == 2
+    )
+    assert "bad seed '3-1'" in capsys.readouterr().err
 
 
 def test_sweep_evaluates_laikago_runs(tmp_path):

@@ -57,6 +57,8 @@ def parse_seeds(value: str | Sequence[Any]) -> list[int]:
         try:
             if "-" in item[1:]:
                 lo, hi = item.split("-", 1) if not item.startswith("-") else (item, item)
+                if int(hi) < int(lo):
+                    raise ValueError
                 out.extend(range(int(lo), int(hi) + 1))
             else:
                 out.append(int(item))

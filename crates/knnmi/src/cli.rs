@@ -478,6 +478,16 @@ fn check_finite_arg(name: &str, v: Option<f64>) -> Result<(), Failure> {
 
 fn cmd_select(a: &SelectArgs) -> Result<String, Failure> {
     let mi = a.estimator.options()?;
+    if let Some(out) = a.json.as_deref() {
+        // the selection written over its own input would lose the data
+        let same = |p: &Path| std::fs::canonicalize(p).ok();
+        if out != Path::new("-") && same(out).is_some() && same(out) == same(&a.file) {
+            return Err(Failure::Usage(format!(
+                "--json {} is the input file; write the selection elsewhere",
+                out.display()
+            )));
+        }
+    }
     for (name, v) in [
         ("theta-a", Some(a.theta_a)),
         ("theta-b", Some(a.theta_b)),
