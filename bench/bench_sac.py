@@ -11,6 +11,10 @@ tau 0.005), learning rate 3e-4, the same torch thread count.  Two figures per li
   ``train_freq=K, gradient_steps=K``; htssac ``update_every=K``, whose default is 50);
 * updates/s: the bare gradient-update loop on a filled buffer.
 
+htssac variants (``--precisions``): ``fp32`` (the default trainer), ``bf16`` (bf16
+autocast products) and ``fp32-autograd``, the default trainer with SAC's hand-derived
+gradients switched off, so that the same run shows what they are worth.
+
 Both libraries run under the same glibc malloc settings, the ones htssac's trainer sets
 process-wide (``htssac.training.loop.keep_freed_memory``); they are set first thing.
 
@@ -24,6 +28,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
@@ -43,8 +48,33 @@ def _env_kwargs(env_id: str) -> dict:
 
 
 # ----- htssac -------------------------------------------------------------------------------------
+VARIANTS = ("fp32", "fp32-autograd", "bf16")
+
+
+@contextlib.contextmanager
+def _variant(name: str):
+    """The trainer's precision for variant ``name``; ``fp32-autograd`` also makes every SAC
+    built inside the block take its autograd update path."""
+    from htssac.agents import SAC
+
+    if name != "fp32-autograd":
+        yield name
+        return
+    init = SAC.__init__
+
+    def autograd_init(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        self.hand_backward = False
+
+    SAC.__init__ = autograd_init
+    try:
+        yield "fp32"
+    finally:
+        SAC.__init__ = init
+
+
 def htssac_steps_per_s(
-    env_id: str, warmup: int, steps: int, seed: int, precision: str = "fp32", every: int = 1
+    env_id: str, warmup: int, steps: int, seed: int, variant: str = "fp32", every: int = 1
 ) -> np.ndarray:
     """Env steps/s of ``htssac.training.train`` over the updating part of a run.
 
@@ -53,7 +83,11 @@ def htssac_steps_per_s(
     """
     from htssac.training import TrainConfig, train
 
-    def run(total: int) -> float:
+    def run(total: int) -> np.ndarray:
+        with _variant(variant) as precision:
+            return run_precision(total, precision)
+
+    def run_precision(total: int, precision: str) -> np.ndarray:
         cfg = TrainConfig(
             algo="sac", env_id=env_id, total_steps=total, steps_per_epoch=total,
             hidden_sizes=HIDDEN, batch_size=BATCH, lr=3e-4, polyak=0.995,
@@ -71,9 +105,7 @@ def htssac_steps_per_s(
     return steps / np.maximum(run(warmup + steps) - run(warmup), 1e-9)
 
 
-def htssac_updates_per_s(
-    env_id: str, updates: int, seed: int, precision: str = "fp32"
-) -> np.ndarray:
+def htssac_updates_per_s(env_id: str, updates: int, seed: int, variant: str = "fp32") -> np.ndarray:
     from htssac.agents import SAC, ReplayBuffer
     from htssac.layout import HistoryLayout
     from htssac.training.loop import channel_names_of
@@ -84,7 +116,8 @@ def htssac_updates_per_s(
     layout = HistoryLayout.uniform(names, 1)
     a_dim = env.action_space.shape[0]
     low, high = env.action_space.low, env.action_space.high
-    agent = SAC(layout, a_dim, low, high, HIDDEN, lr=3e-4, precision=precision)
+    with _variant(variant) as precision:
+        agent = SAC(layout, a_dim, low, high, HIDDEN, lr=3e-4, precision=precision)
     buf = ReplayBuffer(len(names), a_dim, 20_000, names)
     rng = np.random.default_rng(seed)
     for i in range(5000):
@@ -149,8 +182,9 @@ def main() -> None:
     )  # fmt: skip
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
-        "--precisions", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16"]
-    )
+        "--precisions", nargs="+", default=list(VARIANTS), choices=VARIANTS,
+        help="htssac variants to time (fp32-autograd: SAC's hand-derived gradients off)",
+    )  # fmt: skip
     parser.add_argument("--json", help="also write the figures to this JSON file")
     args = parser.parse_args()
     if min(args.update_every) < 1 or args.steps < 1 or args.updates < 1 or args.threads < 1:

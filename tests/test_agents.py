@@ -150,8 +150,8 @@ def test_encoders(kind):
         make_encoder(layout, "lstm")
 
 
-def _batch(layout, n=300):
-    rng = np.random.default_rng(3)
+def _batch(layout, n=300, seed=3):
+    rng = np.random.default_rng(seed)
     buf = ReplayBuffer(4, 2, 1000, NAMES)
     for i in range(n):
         buf.add(rng.normal(size=4), rng.uniform(-1, 1, 2), rng.normal(), rng.normal(size=4),
@@ -282,6 +282,72 @@ def test_numpy_acting_matches_the_torch_policy(hidden):
     grouped = SAC(HistoryLayout(NAMES, (3, 1, 2, 1)), 2, -np.ones(2), np.ones(2), (16,),
                   encoder="grouped")  # fmt: skip
     assert grouped.actor.act_numpy(np.zeros(grouped.actor.encoder.out_dim), True) is None
+
+
+def _recording_steps(agent):
+    """Make ``agent._step`` record a copy of every gradient it is about to apply."""
+    seen: list[torch.Tensor] = []
+    step = agent._step
+
+    def recording(opt):
+        seen.extend(p.grad.clone() for g in opt.param_groups for p in g["params"])
+        step(opt)
+
+    agent._step = recording
+    return seen
+
+
+@pytest.mark.parametrize("auto_entropy", [True, False])
+@pytest.mark.parametrize(("lengths", "hidden"), [
+    ((1, 1, 1, 1), (32, 32)), ((3, 1, 2, 1), (16,)), ((2, 2, 1, 1), (8, 24, 16)),
+])  # fmt: skip
+def test_hand_backward_matches_autograd(lengths, hidden, auto_entropy):
+    """SAC's hand-derived gradients (plain MLPs, fp32) equal autograd's, update by update."""
+    layout = HistoryLayout(NAMES, lengths)
+    torch.manual_seed(0)
+    low, high = np.array([-2.0, 0.0]), np.array([2.0, 0.5])  # scale and offset both matter
+    hand = SAC(layout, 2, low, high, hidden_sizes=hidden, alpha=0.3, auto_entropy=auto_entropy)
+    ref = copy.deepcopy(hand)
+    ref.hand_backward = False
+    assert hand._plain_params() is not None and ref._plain_params() is None
+    seen_hand, seen_ref = _recording_steps(hand), _recording_steps(ref)
+    for i in range(4):
+        b = _batch(layout, seed=i)
+        torch.manual_seed(10 + i)
+        out = hand.update(b)
+        torch.manual_seed(10 + i)
+        out_ref = ref.update(b)
+        for key in ("q_loss", "pi_loss"):
+            torch.testing.assert_close(out[key], out_ref[key], rtol=1e-5, atol=1e-6)
+            assert out[key].dim() == 0 and not out[key].requires_grad
+    assert len(seen_hand) == len(seen_ref) > 0
+    for g, g_ref in zip(seen_hand, seen_ref, strict=True):
+        assert g.shape == g_ref.shape
+        torch.testing.assert_close(g, g_ref, rtol=1e-4, atol=1e-5 * float(g_ref.abs().max()))
+    for name, module in hand.modules().items():
+        for p, q in zip(module.parameters(), ref.modules()[name].parameters(), strict=True):
+            torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-6)
+    torch.testing.assert_close(hand.log_alpha, ref.log_alpha)
+
+
+def test_hand_backward_applies_to_plain_fp32_networks_only():
+    layout = HistoryLayout(NAMES, (3, 1, 2, 1))
+    box = (-np.ones(2), np.ones(2))
+    assert SAC(layout, 2, *box, hidden_sizes=(8,))._plain_params() is not None
+    assert SAC(layout, 2, *box, hidden_sizes=(8,), encoder="grouped")._plain_params() is None
+    assert SAC(layout, 2, *box, hidden_sizes=(8,), precision="bf16")._plain_params() is None
+    hooked = SAC(layout, 2, *box, hidden_sizes=(8,))
+    calls = []
+    hooked.critic.q[0].register_forward_hook(lambda *a: calls.append(1))
+    assert hooked._plain_params() is None
+    hooked.update(_batch(layout))
+    assert calls  # the hook ran: the update went through the modules
+    outer = SAC(layout, 2, *box, hidden_sizes=(8,))
+    outer.actor.register_forward_hook(lambda *a: calls.append(2))
+    assert outer._plain_params() is None
+    frozen = SAC(layout, 2, *box, hidden_sizes=(8,))
+    frozen.actor.net[0].requires_grad_(False)
+    assert frozen._plain_params() is None
 
 
 @pytest.mark.parametrize("precision", ["fp32", "bf16"])

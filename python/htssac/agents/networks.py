@@ -119,6 +119,85 @@ def run(m: nn.Module, x: torch.Tensor) -> torch.Tensor:
     return m(x)
 
 
+def plain_relu_params(layers: Sequence[nn.Module], linear: type) -> list[torch.Tensor] | None:
+    """``[W0, b0, W1, b1, ...]`` of a plain ``linear, ReLU, ..., ReLU, linear`` stack (the
+    layers :func:`mlp` builds), or ``None`` for any other stack, a missing bias or a hooked
+    layer: the hand-written passes below then do not apply."""
+    n = len(layers)
+    if n % 2 == 0 or [type(m) for m in layers] != [linear, nn.ReLU] * (n // 2) + [linear]:
+        return None
+    if any(_hooked(m) for m in layers):
+        return None
+    params = []
+    for m in layers[::2]:
+        w, b = m._parameters["weight"], m._parameters["bias"]
+        if w is None or b is None:
+            return None
+        params += [w, b]
+    return params
+
+
+def relu_mlp_forward(
+    x: torch.Tensor, params: Sequence[torch.Tensor]
+) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    """The forward pass of a plain ReLU stack from its :func:`plain_relu_params`, with the
+    post-ReLU activations that :func:`relu_mlp_backward` needs.
+
+    2-D weights are :class:`torch.nn.Linear`'s ``(out, in)``, 3-D ones
+    :class:`BatchedLinear`'s ``(E, in, out)`` (a 2-D ``x`` is then shared by the members).
+    The same ops as the modules' own forward, so the same values bit for bit.
+    """
+    acts: list[torch.Tensor] = []
+    h, last = x, len(params) - 2
+    for i in range(0, len(params), 2):
+        w, b = params[i], params[i + 1]
+        if w.dim() == 3:
+            if h.dim() == 2:
+                h = h.expand(w.shape[0], *h.shape)
+            h = torch.baddbmm(b, h, w)
+        else:
+            h = torch.addmm(b, h, w.t())
+        if i < last:
+            h = h.relu_()
+            acts.append(h)
+    return h, acts
+
+
+_relu_backward = torch.ops.aten.threshold_backward
+
+
+def relu_mlp_backward(
+    x: torch.Tensor,
+    acts: Sequence[torch.Tensor],
+    params: Sequence[torch.Tensor],
+    grad_out: torch.Tensor,
+) -> list[torch.Tensor]:
+    """The parameter gradients ``[dW0, db0, ...]`` of a plain ReLU stack for the output
+    gradient ``grad_out``, from the input and activations of :func:`relu_mlp_forward`.
+
+    The products autograd would run (no input gradient for the first layer), without its
+    graph: recording the forward and running the engine cost ~0.8 ms per SAC update here
+    (:meth:`htssac.agents.SAC._update_by_hand`).
+    """
+    grads: list[torch.Tensor] = list(params)  # placeholders, each replaced below
+    inputs, d = [x, *acts], grad_out
+    for j in range(len(params) // 2 - 1, -1, -1):
+        w, h = params[2 * j], inputs[j]
+        if w.dim() == 3:
+            if h.dim() == 2:
+                h = h.expand(w.shape[0], *h.shape)
+            grads[2 * j] = torch.bmm(h.transpose(1, 2), d)
+            grads[2 * j + 1] = d.sum(1, keepdim=True)
+            if j:
+                d = _relu_backward(torch.bmm(d, w.transpose(1, 2)), h, 0)
+        else:
+            grads[2 * j] = d.t().mm(h)
+            grads[2 * j + 1] = d.sum(0)
+            if j:
+                d = _relu_backward(d.mm(w), h, 0)
+    return grads
+
+
 @functools.cache
 def scalar(value: float) -> torch.Tensor:
     """``value`` as a 0-d float32 CPU tensor, for elementwise ops with float32 tensors on
@@ -224,7 +303,11 @@ class SquashedGaussianActor(_Scaled):
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         mods = self._modules
-        h = run(mods["head"], run(mods["net"], run(mods["encoder"], obs)))
+        return self.split_head(run(mods["head"], run(mods["net"], run(mods["encoder"], obs))))
+
+    @staticmethod
+    def split_head(h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The head's output ``(B, 2·dim A)`` as ``(mean, log std)``."""
         # .float(): under bf16 autocast the squashing and log-probabilities stay fp32
         mean, log_std = h.float().chunk(2, dim=-1)
         # smooth squashing of log std into its range keeps gradients alive at the bounds
@@ -233,19 +316,34 @@ class SquashedGaussianActor(_Scaled):
     def sample(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Reparameterised action (env scale) and its log-probability ``(B,)``."""
         mean, log_std = self(obs)
-        noise = torch.randn_like(mean)
+        return self.squash(mean, log_std, torch.randn_like(mean))[:2]
+
+    def squash(
+        self, mean: torch.Tensor, log_std: torch.Tensor, noise: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(action, log π(action), tanh u)`` for the Gaussian sample ``u = mean + σ·noise``."""
         u = torch.addcmul(mean, log_std.exp(), noise)
         # log N(u) − log|d tanh(u)/du| − log scale, with log(1 − tanh² u) in the stable
         # form 2 (log 2 − u − softplus(−2u)), i.e. per dimension
         # 2 (u + softplus(−2u) − ¼ ε² − ½ log σ) plus constants, which are folded into one
         t = torch.addcmul(u + F.softplus(u.mul(_MINUS_TWO)), noise, noise, value=-0.25)
         logp = torch.sub(t, log_std, alpha=0.5).sum(-1).mul(_TWO).sub_(self._logp_offset())
-        b = self._buffers
-        return torch.addcmul(b["action_bias"], torch.tanh(u), b["action_scale"]), logp
+        b, tanh_u = self._buffers, torch.tanh(u)
+        return torch.addcmul(b["action_bias"], tanh_u, b["action_scale"]), logp, tanh_u
 
     def deterministic(self, obs: torch.Tensor) -> torch.Tensor:
         mean, _ = self(obs)
         return torch.addcmul(self.action_bias, torch.tanh(mean), self.action_scale)
+
+    def plain_params(self) -> list[torch.Tensor] | None:
+        """Trunk and head as one plain ReLU stack (:func:`plain_relu_params`), or ``None``
+        (an encoder with parameters, another layer type, hooks)."""
+        mods = self._modules
+        if type(mods["encoder"]) is not FlatEncoder or any(
+            _hooked(m) for m in (self, mods["encoder"], mods["net"])
+        ):
+            return None
+        return plain_relu_params([*mods["net"]._modules.values(), mods["head"]], nn.Linear)
 
     def _logp_offset(self) -> torch.Tensor:
         """``Σ log scale − dim(A)·const`` (a 0-d float32 tensor), recomputed when the scale
@@ -296,13 +394,10 @@ class SquashedGaussianActor(_Scaled):
         cache = self.__dict__.get("_np_cache")
         if cache is not None and cache[0] == key:
             return cache[1]
-        kinds = [type(m) for m in layers]
-        plain = kinds == [nn.Linear, nn.ReLU] * (len(layers) // 2) + [nn.Linear]
         params = None
         if (
-            plain
+            plain_relu_params(layers, nn.Linear) is not None
             and isinstance(mods["encoder"], FlatEncoder)
-            and all(m.bias is not None for m in layers[::2])
             and all(t.device.type == "cpu" and t.dtype == torch.float32 for t in tensors)
         ):
             arrays = [t.detach().numpy() for t in tensors]
@@ -347,6 +442,16 @@ class EnsembleCritic(nn.Module):
         x = torch.cat([run(mods["encoder"], obs), act], dim=-1)
         return run(mods["q"], x).squeeze(-1).float()
 
+    def plain_params(self) -> list[torch.Tensor] | None:
+        """The members' trunk as one plain ensemble ReLU stack on ``[obs, act]``
+        (:func:`plain_relu_params`), or ``None``."""
+        mods = self._modules
+        if type(mods["encoder"]) is not FlatEncoder or any(
+            _hooked(m) for m in (self, mods["encoder"], mods["q"])
+        ):
+            return None
+        return plain_relu_params(list(mods["q"]._modules.values()), BatchedLinear)
+
     def min_q(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
         """``min_e Q_e(s, a)`` of shape ``(B,)``, the same values as ``self(obs, act).min(0)``.
 
@@ -358,33 +463,61 @@ class EnsembleCritic(nn.Module):
         measured 3% faster (Pendulum, interleaved A/B on the same state).
         """
         feat = run(self._modules["encoder"], obs)
-        layers = list(self._modules["q"]._modules.values())
-        kinds = [type(m) for m in layers]
-        plain = kinds == [BatchedLinear, nn.ReLU] * (len(layers) // 2) + [BatchedLinear]
-        params = [t for m in layers[::2] for t in (m._parameters["weight"], m._parameters["bias"])]
-        if not plain or any(p.requires_grad for p in params) or feat.requires_grad:
+        params = plain_relu_params(list(self._modules["q"]._modules.values()), BatchedLinear)
+        if params is None or any(p.requires_grad for p in params) or feat.requires_grad:
             return self(obs, act).min(0).values
         return _FrozenMinQ.apply(feat, act, *params)
 
 
+def min_member_input_grad(
+    grad: torch.Tensor,
+    member: torch.Tensor,
+    acts: Sequence[torch.Tensor],
+    params: Sequence[torch.Tensor],
+    skip: int,
+) -> torch.Tensor:
+    """The gradient, for the input columns from ``skip`` on, of ``min_e Q_e`` of an
+    ensemble ReLU stack (:func:`relu_mlp_forward`), for the output gradient ``grad (B,)``.
+
+    Each row goes through its minimising member ``member`` only: the gradient of a min is
+    zero for the other members, so running them all would spend half of the products on
+    zeros.  Rows are grouped by member (ascending within a member, as ``nonzero`` gives).
+    """
+    # per layer, the members' transposed weights and saved activations, as views
+    wts = [w.transpose(1, 2).unbind(0) for w in params[::2]]  # (out, in) each
+    hs = [h.unbind(0) for h in acts]
+    order = member.argsort(stable=True)
+    counts = member.bincount(minlength=len(wts[0])).tolist()
+    out = None
+    for e, rows in enumerate(order.split_with_sizes(counts)):
+        if counts[e] == 0:
+            continue
+        d = grad.index_select(0, rows).unsqueeze(1)  # (n_e, 1)
+        for j in range(len(wts) - 1, -1, -1):
+            w = wts[j][e]
+            if j == 0:
+                w = w[:, skip:]
+            d = d * w if d.shape[1] == 1 else d.mm(w)
+            if j > 0:
+                d = _relu_backward(d, hs[j - 1][e].index_select(0, rows), 0)
+        if out is None:
+            out = grad.new_zeros(grad.shape[0], d.shape[1])
+        out.index_copy_(0, rows, d if d.dtype == out.dtype else d.to(out.dtype))
+    assert out is not None  # counts sum to B >= 1
+    return out
+
+
 class _FrozenMinQ(torch.autograd.Function):
     """``min_e`` of a frozen ensemble BatchedLinear/ReLU trunk on ``[feat, act]``, with the
-    gradient for ``act`` only, computed per row through the minimising member only."""
+    gradient for ``act`` only (:func:`min_member_input_grad`)."""
 
     @staticmethod
     def forward(ctx, feat, act, *params):  # type: ignore[override]
-        x = torch.cat([feat, act], dim=-1)
-        h = x.expand(params[0].shape[0], *x.shape)
-        acts = []
-        for i in range(0, len(params), 2):
-            h = torch.baddbmm(params[i + 1], h, params[i])
-            if i + 2 < len(params):
-                h = h.relu_()
-                acts.append(h)
+        h, acts = relu_mlp_forward(torch.cat([feat, act], dim=-1), params)
         q, member = h.squeeze(-1).float().min(0)
         ctx.save_for_backward(member, *acts, *params)
         ctx.n_acts, ctx.feat_dim = len(acts), feat.shape[-1]
-        dev = x.device.type
+        dev = feat.device.type
         ctx.amp = (torch.is_autocast_enabled(dev), torch.get_autocast_dtype(dev), dev)
         return q
 
@@ -392,32 +525,10 @@ class _FrozenMinQ(torch.autograd.Function):
     def backward(ctx, g):  # type: ignore[override]
         member, *rest = ctx.saved_tensors
         acts, params = rest[: ctx.n_acts], rest[ctx.n_acts :]
-        # per layer, the members' transposed weights and saved activations, as views
-        wts = [w.transpose(1, 2).unbind(0) for w in params[::2]]  # (out, in) each
-        hs = [h.unbind(0) for h in acts]
-        # rows grouped by minimising member, ascending within a member (as nonzero gives)
-        order = member.argsort(stable=True)
-        counts = member.bincount(minlength=len(wts[0])).tolist()
         enabled, dtype, dev = ctx.amp
         amp = torch.autocast(dev, dtype=dtype) if enabled else contextlib.nullcontext()
-        ga = None
         with amp:
-            for e, rows in enumerate(order.split_with_sizes(counts)):
-                if counts[e] == 0:
-                    continue
-                d = g.index_select(0, rows).unsqueeze(1)  # (n_e, 1)
-                for j in range(len(wts) - 1, -1, -1):
-                    w = wts[j][e]
-                    if j == 0:
-                        w = w[:, ctx.feat_dim :]
-                    d = d * w if d.shape[1] == 1 else d.mm(w)
-                    if j > 0:
-                        d = torch.ops.aten.threshold_backward(
-                            d, hs[j - 1][e].index_select(0, rows), 0
-                        )
-                if ga is None:
-                    ga = g.new_zeros(g.shape[0], d.shape[1])
-                ga.index_copy_(0, rows, d if d.dtype == ga.dtype else d.to(ga.dtype))
+            ga = min_member_input_grad(g, member, acts, params, ctx.feat_dim)
         return (None, ga, *([None] * len(params)))
 
 
