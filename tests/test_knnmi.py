@@ -198,6 +198,28 @@ BAD_CALLS = [
         ),
     ),
     ("threads", lambda: knnmi.mutual_info(np.arange(10.0), np.arange(10.0), threads=0)),
+    ("threads", lambda: knnmi.mutual_info(np.arange(10.0), np.arange(10.0), threads=1.5)),
+    ("threads", lambda: knnmi.mutual_info(np.arange(10.0), np.arange(10.0), threads=2**70)),
+    ("k", lambda: knnmi.mutual_info(np.arange(10.0), np.arange(10.0), k=True)),
+    ("max_delay", lambda: knnmi.delay_mi(np.arange(20.0), np.arange(20.0), 2.5)),
+    ("max_delay", lambda: knnmi.delay_mi(np.arange(20.0), np.arange(20.0), 2**64)),
+    ("seed", lambda: knnmi.permutation_test(np.arange(20.0), np.arange(20.0), seed=2**64)),
+    ("seed", lambda: knnmi.permutation_test(np.arange(20.0), np.arange(20.0), seed=-1)),
+    (
+        "permutations",
+        lambda: knnmi.permutation_test(np.arange(20.0), np.arange(20.0), permutations="9"),
+    ),
+    ("block", lambda: knnmi.permutation_test(np.arange(20.0), np.arange(20.0), block_length=2**80)),
+    (
+        "tiers",
+        lambda: knnmi.select(np.random.rand(50, 2), np.arange(50.0), max_delay=1, tiers=[1, 2.5]),
+    ),
+    (
+        "alpha",
+        lambda: knnmi.select(
+            np.random.rand(50, 2), np.arange(50.0), max_delay=1, thresholds="auto", alpha="x"
+        ),
+    ),
     ("reference", lambda: knnmi.change_rate(np.random.rand(50, 2), np.arange(50.0), reference=5)),
 ]
 
@@ -266,3 +288,14 @@ def test_permutation_limits_and_huge_thread_counts():
         knnmi.permutation_test(x, y, permutations=19, block_length=200)
     with pytest.raises(ValueError, match="permutations must be in"):
         knnmi.permutation_test(x, y, permutations=10**8)
+
+
+@pytest.mark.parametrize("scale", [1e-300, 1e-170, 1e154, 1e300])
+def test_estimates_do_not_depend_on_the_scale_at_the_float_limits(scale) -> None:
+    """Standardising squares the values: at these scales that overflows or underflows,
+    which once made a non-constant column look constant (MI 0.0)."""
+    x, y = gaussian_pair(2000, 0.6, 21)
+    base = knnmi.mutual_info(x, y)
+    assert base > 0.1
+    assert knnmi.mutual_info(x * scale, y * scale) == pytest.approx(base, rel=1e-9)
+    assert knnmi.mutual_info(x * scale, y) == pytest.approx(base, rel=1e-9)

@@ -95,12 +95,26 @@ def _episode(episode: Any, n: int) -> np.ndarray | None:
     return np.ascontiguousarray(arr, dtype=np.int64)
 
 
+_INT_MAX = 2**63 - 1  # what every integer argument of the extension holds (usize/u64)
+
+
+def _check_int(name: str, value: Any, minimum: int, maximum: int = _INT_MAX) -> int:
+    """``value`` as a Python int in ``[minimum, maximum]``, else a ValueError naming it.
+
+    Only integers (Python or NumPy, not bool) are accepted: ``int(1.5)`` would silently
+    truncate, and a value beyond 64 bits would surface as the extension's OverflowError.
+    """
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+    if not minimum <= int(value) <= maximum:
+        if int(value) < minimum:
+            raise ValueError(f"{name} must be at least {minimum}, got {value}")
+        raise ValueError(f"{name} must be at most {maximum}, got {value}")
+    return int(value)
+
+
 def _check_k(k: int) -> int:
-    if isinstance(k, bool) or not isinstance(k, (int, np.integer)):
-        raise ValueError(f"k must be an integer, got {k!r}")
-    if k < 1:
-        raise ValueError(f"k must be at least 1, got {k}")
-    return int(k)
+    return _check_int("k", k, 1)
 
 
 def _check_algorithm(algorithm: int) -> int:
@@ -110,11 +124,7 @@ def _check_algorithm(algorithm: int) -> int:
 
 
 def _check_threads(threads: int | None) -> int | None:
-    if threads is None:
-        return None
-    if int(threads) < 1:
-        raise ValueError(f"threads must be at least 1, got {threads}")
-    return int(threads)
+    return None if threads is None else _check_int("threads", threads, 1)
 
 
 def mutual_info(
@@ -214,12 +224,11 @@ def delay_mi(
     order).
     """
     x2, r1 = _xr(X, r)
-    if int(max_delay) < 0:
-        raise ValueError(f"max_delay must be >= 0, got {max_delay}")
+    max_delay = _check_int("max_delay", max_delay, 0)
     return _knnmi.delay_mi(
         x2,
         r1,
-        int(max_delay),
+        max_delay,
         _episode(episode, x2.shape[0]),
         _check_k(k),
         _check_algorithm(algorithm),
@@ -264,17 +273,13 @@ def permutation_test(
     x2, y2 = _as_2d(x, "x"), _as_2d(y, "y")
     if x2.shape[0] != y2.shape[0]:
         raise ValueError(f"x has {x2.shape[0]} rows but y has {y2.shape[0]}")
-    if int(permutations) < 1:
-        raise ValueError("permutations must be at least 1")
-    if int(block_length) < 1:
-        raise ValueError("block_length must be at least 1")
     est, p, quantiles, null = _knnmi.permutation_test(
         x2,
         y2,
         _episode(episode, x2.shape[0]),
-        int(permutations),
-        int(seed),
-        int(block_length),
+        _check_int("permutations", permutations, 1),
+        _check_int("seed", seed, 0, 2**64 - 1),
+        _check_int("block_length", block_length, 1),
         _check_k(k),
         _check_algorithm(algorithm),
         True,
@@ -495,22 +500,25 @@ def select(
                 values[key] = float(v)
             except (TypeError, ValueError):
                 raise ValueError(f"threshold {key} must be a number, got {v!r}") from None
-    if int(max_delay) < 0:
-        raise ValueError(f"max_delay must be >= 0, got {max_delay}")
+    max_delay = _check_int("max_delay", max_delay, 0)
+    try:
+        alpha = float(alpha)
+    except (TypeError, ValueError):
+        raise ValueError(f"alpha must be a number, got {alpha!r}") from None
     text = _knnmi.select_json(
         x2,
         r1,
         names,
         _episode(episode, x2.shape[0]),
-        int(max_delay),
+        max_delay,
         tuple(values[key] for key in _THRESHOLD_KEYS),
         auto,
-        float(alpha),
-        int(permutations),
-        int(seed),
+        alpha,
+        _check_int("permutations", permutations, 1),
+        _check_int("seed", seed, 0, 2**64 - 1),
         values["theta_d"],
-        None if block_length is None else int(block_length),
-        None if tiers is None else [int(t) for t in tiers],
+        None if block_length is None else _check_int("block_length", block_length, 1),
+        None if tiers is None else [_check_int("tiers entry", t, 1) for t in tiers],
         _check_k(k),
         _check_algorithm(algorithm),
         True,

@@ -116,13 +116,28 @@ pub fn standardize(column: &[f64]) -> Vec<f64> {
     if n < 2 || is_constant(column) {
         return vec![0.0; n];
     }
+    if let Some((mean, sd)) = mean_and_sd(column) {
+        return column.iter().map(|v| (v - mean) / sd).collect();
+    }
+    // The squares overflowed (|values| around 1e154 and up) or underflowed (around
+    // 1e-162 and below): standardise the column divided by its largest magnitude, which
+    // is the same up to rounding.  Ordinary columns never get here, so their results stay
+    // bit-identical.
+    let scale = column.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let scaled: Vec<f64> = column.iter().map(|v| v / scale).collect();
+    match mean_and_sd(&scaled) {
+        Some((mean, sd)) => scaled.iter().map(|v| (v - mean) / sd).collect(),
+        None => vec![0.0; n], // constant to within rounding even at unit scale
+    }
+}
+
+/// Mean and sample standard deviation, or `None` where the variance is not a normal
+/// positive float (zero, subnormal, overflowed).
+fn mean_and_sd(column: &[f64]) -> Option<(f64, f64)> {
+    let n = column.len();
     let mean = lane_sum(column, |v| v) / n as f64;
     let var = lane_sum(column, |v| (v - mean) * (v - mean)) / (n - 1) as f64;
-    let sd = var.sqrt();
-    if sd == 0.0 || !sd.is_finite() {
-        return vec![0.0; n];
-    }
-    column.iter().map(|v| (v - mean) / sd).collect()
+    (var.is_finite() && var >= f64::MIN_POSITIVE).then(|| (mean, var.sqrt()))
 }
 
 /// Sum in eight interleaved partial sums, combined pairwise: one sequential chain of
@@ -165,5 +180,19 @@ mod tests {
         }
         assert_eq!(standardize(&[4.0; 5]), vec![0.0; 5]);
         assert_eq!(lane_sum(&[1.0, 2.0, 3.0], |v| v * v), 14.0);
+    }
+
+    #[test]
+    fn standardize_does_not_depend_on_the_scale_even_at_the_float_limits() {
+        let column: Vec<f64> = (0..50).map(|i| ((i * 37) % 23) as f64 - 11.0).collect();
+        let unit = standardize(&column);
+        for scale in [1e-300, 1e-200, 1e-170, 1e150, 1e154, 1e200, 1e300] {
+            let z = standardize(&column.iter().map(|v| v * scale).collect::<Vec<_>>());
+            for (a, b) in z.iter().zip(&unit) {
+                assert!((a - b).abs() < 1e-12, "scale {scale}: {a} vs {b}");
+            }
+        }
+        // a constant column stays all zeros at any scale
+        assert_eq!(standardize(&[1e300, 1e300, 1e300]), vec![0.0; 3]);
     }
 }
