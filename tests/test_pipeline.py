@@ -182,6 +182,16 @@ def test_pipeline_command_errors(tmp_path, capsys):
     assert cli.main(["pipeline", "--out", str(tmp_path / "p"), "--terrains", "moon"]) == 2
     assert cli.main(["pipeline", "--out", str(tmp_path / "p"), "--baselines", "sac,a2c"]) == 2
     assert "a2c" in capsys.readouterr().err
+    # the select stage's settings are refused before the collect stage runs
+    for bad, match in (
+        (["--grid", "theta_c=nan"], "finite"),
+        (["--max-delay", "-2"], "max_delay"),
+        (["--permutations", "0", "--auto"], "permutations"),
+        (["--auto", "--alpha", "2"], "alpha"),
+    ):
+        assert cli.main(["pipeline", "--out", str(tmp_path / "g"), *bad]) == 2
+        assert match in capsys.readouterr().err
+        assert not (tmp_path / "g" / "collect").exists()
     # a start refused before any work (here: a missing config file) does not bind the
     # folder to its settings; the corrected command gets the next, real error
     out = str(tmp_path / "q")

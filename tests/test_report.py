@@ -118,6 +118,28 @@ def test_read_run_errors(tmp_path):
         compare_runs([], tmp_path / "out")
 
 
+@pytest.mark.parametrize(
+    "name, content, match",
+    [
+        ("config.json", "{not json", "config.json is not valid JSON"),
+        ("config.json", "[1, 2]", "config.json is not a JSON object"),
+        ("config.json", '{"seed": "x"}', "config.json: seed must be a whole number"),
+        ("status.json", '{"step": 1.5}', "status.json: step must be a whole number"),
+        ("status.json", b"\xff\xfe\x00", "status.json is not valid JSON"),
+        ("metrics.csv", b"step,ret\n\xff\xff\n", "metrics.csv is not a readable CSV"),
+    ],
+)
+def test_a_damaged_run_file_is_named(tmp_path, name, content, match):
+    run = tmp_path / "sac-flat-s0"
+    run.mkdir()
+    (run / "config.json").write_text('{"algo": "sac", "seed": 0}')
+    (run / "metrics.csv").write_text("step,ret\n1,2\n")
+    target = run / name
+    target.write_bytes(content if isinstance(content, bytes) else content.encode())
+    with pytest.raises(ValueError, match=match):
+        read_run(run)
+
+
 def test_compare_paths_skip_files_of_a_sweep_glob(tmp_path) -> None:
     """``htssac compare sweep/*`` matches the sweep's own files too: they are skipped."""
     from htssac.commands.compare import expand_run_dirs

@@ -133,6 +133,33 @@ def test_parse_grid():
         S.parse_grid("theta_c")
 
 
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"grid": "theta_c=nan"}, "finite"),
+        ({"grid": "theta_d=0.5,inf"}, "finite"),
+        ({"grid": {"theta_c": []}}, "non-empty"),
+        ({"grid": {"theta_q": [1]}}, "unknown threshold"),
+        ({"grid": 5}, "grid must be"),
+        ({"thresholds": {"theta_a": float("nan")}}, "finite"),
+        ({"thresholds": {"theta_z": 1.0}}, "unknown threshold"),
+        ({"thresholds": "auto", "alpha": 1.0}, "alpha"),
+        ({"max_delay": -1}, "max_delay"),
+        ({"max_delay": 2.5}, "max_delay"),
+        ({"permutations": 0}, "permutations"),
+        ({"seed": -3}, "seed"),
+    ],
+)
+def test_bad_selection_settings_are_refused_before_any_work(tmp_path, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        S.check_selection_args(**kwargs)
+    # run_selection refuses them before reading the buffer or creating the folder
+    out = tmp_path / "sel"
+    with pytest.raises(ValueError, match=match):
+        S.run_selection(tmp_path / "missing.npz", out, **kwargs)
+    assert not out.exists()
+
+
 def test_load_replay_errors(tmp_path):
     with pytest.raises(FileNotFoundError):
         S.load_replay(tmp_path / "missing.npz")

@@ -113,6 +113,28 @@ def test_sweep_command_errors(tmp_path, capsys):
         cli.main(["sweep", "--algos", "sac", "--seeds", "3-1", "--out", str(tmp_path / "s")]) == 2
     )
     assert "bad seed '3-1'" in capsys.readouterr().err
+    # refused while planning, before Ray starts or any folder is written
+    base = ["sweep", "--algos", "sac", "--seeds", "0", "--out", str(tmp_path / "t")]
+    for extra, match in (
+        (["--terrains", "moon"], "unknown terrain"),
+        (["--num-cpus", "0"], "num_cpus"),
+        (["--cpus-per-run", "0"], "cpus_per_run"),
+        (["--eval-terrains", "flat", "--eval-steps", "0"], "steps"),
+        (["--eval-terrains", "flat", "--eval-episodes", "-1"], "episodes"),
+    ):
+        assert cli.main([*base, *extra]) == 2, extra
+        assert match in capsys.readouterr().err
+        assert not (tmp_path / "t").exists() and not ray.is_initialized()
+
+
+def test_sweep_bad_cluster_address_is_one_error_line(tmp_path, capsys):
+    from htssac import cli
+
+    args = ["sweep", "--algos", "sac", "--seeds", "0", "--out", str(tmp_path / "s")]
+    assert cli.main([*args, "--address", "bogus://nowhere"]) == 2
+    err = capsys.readouterr().err
+    assert "cannot join the Ray cluster at 'bogus://nowhere'" in err
+    assert "Traceback" not in err and not ray.is_initialized()
 
 
 def test_sweep_evaluates_laikago_runs(tmp_path):

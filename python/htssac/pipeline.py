@@ -228,7 +228,7 @@ def run_pipeline(
     """
     from .evaluation import evaluate_run, parse_terrains
     from .layout import HistoryLayout
-    from .selection import run_selection
+    from .selection import check_selection_args, run_selection
 
     run = Path(run_dir)
     run.mkdir(parents=True, exist_ok=True)
@@ -246,6 +246,11 @@ def run_pipeline(
             if algo != "hts-sac":
                 fields = dict(algo=algo, terrain="flat", seed=settings.seed)
                 _config(settings, **fields, total_steps=settings.hts_steps).validate()
+    # the select stage's settings, refused now rather than after the collect stage
+    check_selection_args(
+        settings.thresholds, settings.grid, settings.max_delay, settings.alpha,
+        settings.permutations, settings.seed,
+    )  # fmt: skip
     wanted = json.loads(json.dumps(settings.to_dict()))
     manifest_path = run / "pipeline.json"
     if manifest_path.is_file():

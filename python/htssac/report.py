@@ -125,8 +125,11 @@ def read_csv(path: str | os.PathLike[str]) -> list[dict[str, str]]:
     path = Path(path)
     if not path.is_file():
         return []
-    with path.open(newline="") as fh:
-        return list(csv.DictReader(fh))
+    try:
+        with path.open(newline="") as fh:
+            return list(csv.DictReader(fh))
+    except (csv.Error, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path} is not a readable CSV file ({exc})") from None
 
 
 def _float(value: Any) -> float:
@@ -218,13 +221,32 @@ class RunInfo:
 
 
 def _read_json(path: Path) -> dict[str, Any]:
+    """A JSON object file; ``{}`` when missing, a ValueError naming a damaged one (runs
+    write these atomically, so a damaged file is not a write in progress)."""
     if not path.is_file():
         return {}
     try:
         data = json.loads(path.read_text())
-    except (json.JSONDecodeError, OSError):
-        return {}
-    return data if isinstance(data, dict) else {}
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path} is not valid JSON ({exc})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{path} is not a JSON object")
+    return data
+
+
+def _whole(value: Any, what: str, path: Path) -> int | None:
+    """``value`` as an int (``None`` stays ``None``), or a ValueError naming ``path``."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+        raise ValueError(f"{path}: {what} must be a whole number, got {value!r}")
+    try:
+        number = float(value)
+    except ValueError:
+        raise ValueError(f"{path}: {what} must be a whole number, got {value!r}") from None
+    if not number.is_integer():
+        raise ValueError(f"{path}: {what} must be a whole number, got {value!r}")
+    return int(number)
 
 
 def read_run(path: str | os.PathLike[str]) -> RunInfo:
@@ -236,18 +258,19 @@ def read_run(path: str | os.PathLike[str]) -> RunInfo:
     status = _read_json(path / "status.json")
     if not config and not (path / "metrics.csv").is_file():
         raise ValueError(f"{path} is not a run folder (no config.json or metrics.csv)")
-    seed = config.get("seed")
-    step = status.get("step")
-    total = status.get("total_steps", config.get("total_steps"))
+    config_file, status_file = path / "config.json", path / "status.json"
+    total, total_file = status.get("total_steps"), status_file
+    if total is None:
+        total, total_file = config.get("total_steps"), config_file
     return RunInfo(
         path=path,
         name=path.name,
         algo=str(config.get("algo", "unknown")),
-        seed=int(seed) if seed is not None else None,
+        seed=_whole(config.get("seed"), "seed", config_file),
         terrain=str(config.get("terrain", "flat")),
         state=str(status.get("state", "unknown")),
-        step=int(step) if step is not None else None,
-        total_steps=int(total) if total is not None else None,
+        step=_whole(status.get("step"), "step", status_file),
+        total_steps=_whole(total, "total_steps", total_file),
         metrics=read_csv(path / "metrics.csv"),
         eval_rows=read_csv(path / "eval" / "summary.csv"),
         error=status.get("error"),

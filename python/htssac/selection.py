@@ -278,7 +278,68 @@ def parse_grid(spec: str) -> dict[str, list[float]]:
             raise ValueError(f"grid item {name} has no values")
     if not out:
         raise ValueError("empty threshold grid")
+    return _checked_grid(out)
+
+
+def _checked_grid(grid: Mapping[str, Any]) -> dict[str, list[float]]:
+    """``grid`` with known keys and finite numbers only, else a ValueError naming the item."""
+    out: dict[str, list[float]] = {}
+    for name, values in grid.items():
+        if name not in THRESHOLD_KEYS:
+            raise ValueError(f"unknown threshold {name!r} in grid; use {list(THRESHOLD_KEYS)}")
+        if isinstance(values, (str, bytes)) or not isinstance(values, Sequence) or not values:
+            raise ValueError(f"grid values for {name} must be a non-empty list of numbers")
+        try:
+            out[name] = [float(v) for v in values]
+        except (TypeError, ValueError):
+            raise ValueError(f"grid values for {name} must be numbers, got {values!r}") from None
+        if not all(math.isfinite(v) for v in out[name]):
+            raise ValueError(f"grid values for {name} must be finite, got {values!r}")
+    if not out:
+        raise ValueError("empty threshold grid")
     return out
+
+
+def check_selection_args(
+    thresholds: Mapping[str, float] | str | None = None,
+    grid: Mapping[str, Sequence[float]] | str | None = None,
+    max_delay: int = 10,
+    alpha: float = 0.05,
+    permutations: int | None = None,
+    seed: int = 0,
+) -> dict[str, list[float]] | str | None:
+    """Refuse bad selection settings before any work (and before the pipeline's collect
+    stage); returns the grid as :func:`threshold_grid` takes it, or ``"default"``/``None``.
+    """
+
+    def whole(name: str, value: Any, minimum: int) -> None:
+        if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+            raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+
+    whole("max_delay", max_delay, 0)
+    whole("seed", seed, 0)
+    if permutations is not None:
+        whole("permutations", permutations, 1)
+    if isinstance(thresholds, str):
+        if thresholds != "auto":
+            raise ValueError(f"thresholds must be a dict, None or 'auto', got {thresholds!r}")
+        if not (isinstance(alpha, (int, float)) and 0.0 < float(alpha) < 1.0):
+            raise ValueError(f"alpha must be in (0, 1), got {alpha!r}")
+    elif thresholds is not None:
+        if not isinstance(thresholds, Mapping):
+            raise ValueError(f"thresholds must be a dict, None or 'auto', got {thresholds!r}")
+        for key, v in thresholds.items():
+            if key not in THRESHOLD_KEYS:
+                raise ValueError(f"unknown threshold {key!r}; valid: {list(THRESHOLD_KEYS)}")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValueError(f"threshold {key} must be a finite number, got {v!r}")
+    if grid is None or grid == "default":
+        return grid
+    if isinstance(grid, str):
+        return parse_grid(grid)
+    if not isinstance(grid, Mapping):
+        raise ValueError(f"grid must be a string, a dict or 'default', got {grid!r}")
+    return _checked_grid(grid)
 
 
 def threshold_grid(
@@ -559,18 +620,12 @@ def run_selection(
     :func:`htssac.knnmi.select` (tests).  Returns a summary dict (also ``summary.json``).
     """
     out = Path(out_dir)
-    for name, value in (("seed", seed), ("permutations", permutations)):
-        if value is not None and (
-            isinstance(value, bool) or not isinstance(value, int) or value < 0
-        ):
-            raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
+    grid_spec = check_selection_args(thresholds, grid, max_delay, alpha, permutations, seed)
     if (out / "checkpoints").is_dir() or (out / "status.json").is_file():
         # its layout.json is the run's own: overwriting it would break the run
         raise ValueError(f"{out} is a training run folder; write the selection elsewhere")
     data = buffer if isinstance(buffer, ReplayData) else load_replay(buffer, max_samples)
     out.mkdir(parents=True, exist_ok=True)
-    if isinstance(thresholds, str) and thresholds != "auto":
-        raise ValueError(f"thresholds must be a dict, None or 'auto', got {thresholds!r}")
     if select_fn is None:
         select_fn = _default_select()
     kwargs: dict[str, Any] = dict(
@@ -635,15 +690,10 @@ def run_selection(
     plots = write_plots(tables, used, lengths, out) if len(used) == 4 else []
 
     grid_rows: list[dict[str, Any]] = []
-    if grid:
+    if grid_spec:
         if len(used) != 4:
             raise ValueError("the threshold grid needs the selection's four thresholds")
-        if grid == "default":
-            spec = default_grid(used)
-        elif isinstance(grid, str):
-            spec = parse_grid(grid)
-        else:
-            spec = {k2: list(v) for k2, v in grid.items()}
+        spec = default_grid(used) if grid_spec == "default" else grid_spec
         grid_rows = threshold_grid(tables, used, spec)
         write_grid_table(grid_rows, out, len(tables.channel_names))
 

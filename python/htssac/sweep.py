@@ -85,8 +85,9 @@ def plan_runs(
     terrain_list = _split(terrains)
     if not algo_list or not terrain_list:
         raise ValueError("give at least one algorithm and one terrain")
-    if terrain_list == ["all"]:
-        terrain_list = ["flat", "slope", "stairs", "rough"]
+    from htssac.evaluation import parse_terrains
+
+    terrain_list = parse_terrains(terrain_list)  # "all" → the four; unknown ones refused
     if base_config is None:
         from htssac.training import TrainConfig
 
@@ -226,6 +227,17 @@ def run_sweep(
     """
     import ray
 
+    if num_cpus is not None and (isinstance(num_cpus, bool) or int(num_cpus) < 1):
+        raise ValueError(f"num_cpus must be at least 1, got {num_cpus}")
+    if not cpus_per_run > 0 or not gpus_per_run >= 0:
+        raise ValueError(
+            f"need cpus_per_run > 0 and gpus_per_run >= 0, got {cpus_per_run}, {gpus_per_run}"
+        )
+    if evaluate:
+        for key in ("steps", "episodes"):
+            value = evaluate.get(key, 1)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"evaluation {key} must be an integer >= 1, got {value!r}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     names = [s.name for s in specs]
@@ -254,11 +266,18 @@ def run_sweep(
         if not ray.is_initialized():
             if address:
                 runtime_env = {"py_modules": [str(Path(__file__).resolve().parent)]}
-                ray.init(
-                    address=address,
-                    log_to_driver=False,
-                    runtime_env=runtime_env if ship_code else None,
-                )
+                try:
+                    ray.init(
+                        address=address,
+                        log_to_driver=False,
+                        runtime_env=runtime_env if ship_code else None,
+                    )
+                except Exception as exc:  # Ray raises many types for a bad address
+                    first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+                    raise ValueError(
+                        f"cannot join the Ray cluster at {address!r}: {type(exc).__name__}"
+                        + (f": {first}" if first else "")
+                    ) from exc
             else:
                 # local workers inherit the driver's environment: make htssac importable
                 path = os.environ.get("PYTHONPATH", "")
