@@ -138,7 +138,9 @@ def test_parse_grid():
     [
         ({"grid": "theta_c=nan"}, "finite"),
         ({"grid": "theta_d=0.5,inf"}, "finite"),
-        ({"grid": {"theta_c": []}}, "non-empty"),
+        ({"grid": {"theta_c": []}}, "no values"),
+        ({"grid": "theta_c=0.1,x"}, "must be numbers"),
+        ({"grid": {"theta_c": "0.1"}}, "must be numbers"),
         ({"grid": {"theta_q": [1]}}, "unknown threshold"),
         ({"grid": 5}, "grid must be"),
         ({"thresholds": {"theta_a": float("nan")}}, "finite"),

@@ -130,6 +130,8 @@ def read_csv(path: str | os.PathLike[str]) -> list[dict[str, str]]:
             return list(csv.DictReader(fh))
     except (csv.Error, UnicodeDecodeError) as exc:
         raise ValueError(f"{path} is not a readable CSV file ({exc})") from None
+    except OSError as exc:
+        raise ValueError(f"{path} cannot be read ({exc.strerror or exc})") from None
 
 
 def _float(value: Any) -> float:
@@ -229,6 +231,8 @@ def _read_json(path: Path) -> dict[str, Any]:
         data = json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ValueError(f"{path} is not valid JSON ({exc})") from None
+    except OSError as exc:
+        raise ValueError(f"{path} cannot be read ({exc.strerror or exc})") from None
     if not isinstance(data, dict):
         raise ValueError(f"{path} is not a JSON object")
     return data

@@ -258,7 +258,7 @@ def apply_thresholds(
 
 def parse_grid(spec: str) -> dict[str, list[float]]:
     """Parse ``"theta_c=0.1,0.2,0.3;theta_d=0.5,0.8"`` (``c=…`` short names accepted)."""
-    out: dict[str, list[float]] = {}
+    out: dict[str, list[str]] = {}
     for part in spec.replace(" ", "").split(";"):
         if not part:
             continue
@@ -268,16 +268,7 @@ def parse_grid(spec: str) -> dict[str, list[float]]:
         name = name.lower().replace("-", "_")
         if not name.startswith("theta_"):
             name = "theta_" + name.removeprefix("theta")
-        if name not in THRESHOLD_KEYS:
-            raise ValueError(f"unknown threshold {name!r} in grid; use {list(THRESHOLD_KEYS)}")
-        try:
-            out[name] = [float(v) for v in values.split(",") if v]
-        except ValueError:
-            raise ValueError(f"grid values for {name} must be numbers, got {values!r}") from None
-        if not out[name]:
-            raise ValueError(f"grid item {name} has no values")
-    if not out:
-        raise ValueError("empty threshold grid")
+        out[name] = [v for v in values.split(",") if v]
     return _checked_grid(out)
 
 
@@ -287,12 +278,14 @@ def _checked_grid(grid: Mapping[str, Any]) -> dict[str, list[float]]:
     for name, values in grid.items():
         if name not in THRESHOLD_KEYS:
             raise ValueError(f"unknown threshold {name!r} in grid; use {list(THRESHOLD_KEYS)}")
-        if isinstance(values, (str, bytes)) or not isinstance(values, Sequence) or not values:
-            raise ValueError(f"grid values for {name} must be a non-empty list of numbers")
         try:
+            if isinstance(values, (str, bytes)):
+                raise TypeError
             out[name] = [float(v) for v in values]
         except (TypeError, ValueError):
             raise ValueError(f"grid values for {name} must be numbers, got {values!r}") from None
+        if not out[name]:
+            raise ValueError(f"grid item {name} has no values")
         if not all(math.isfinite(v) for v in out[name]):
             raise ValueError(f"grid values for {name} must be finite, got {values!r}")
     if not out:

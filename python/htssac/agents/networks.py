@@ -488,7 +488,7 @@ def min_member_input_grad(
     hs = [h.unbind(0) for h in acts]
     order = member.argsort(stable=True)
     counts = member.bincount(minlength=len(wts[0])).tolist()
-    out = None
+    out = grad.new_zeros(grad.shape[0], params[0].shape[1] - skip)
     for e, rows in enumerate(order.split_with_sizes(counts)):
         if counts[e] == 0:
             continue
@@ -500,10 +500,7 @@ def min_member_input_grad(
             d = d * w if d.shape[1] == 1 else d.mm(w)
             if j > 0:
                 d = _relu_backward(d, hs[j - 1][e].index_select(0, rows), 0)
-        if out is None:
-            out = grad.new_zeros(grad.shape[0], d.shape[1])
         out.index_copy_(0, rows, d if d.dtype == out.dtype else d.to(out.dtype))
-    assert out is not None  # counts sum to B >= 1
     return out
 
 
