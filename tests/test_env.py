@@ -279,12 +279,58 @@ def test_control_rate_options() -> None:
         ({"terrain": "stairs", "step_height": -0.1}, "step_height"),
         ({"terrain": "rough", "amplitude": "high"}, "amplitude"),
         ({"terrain": "flat", "step_height": 0.1}, "valid parameters"),
+        ({"xy_channels": "gps"}, "xy_channels"),
+        ({"action_filter_hz": 0.0}, "action_filter_hz"),
+        ({"action_filter_hz": "fast"}, "action_filter_hz"),
     ],
 )
 def test_bad_options_raise(kwargs: dict, match: str) -> None:
     # Direct construction: gym.make would wrap render_mode="human" in HumanRendering.
     with pytest.raises(ValueError, match=match):
         LaikagoEnv(**kwargs)
+
+
+def test_xy_velocity_channels_are_the_base_velocity_over_a_control_step() -> None:
+    env = LaikagoEnv(xy_channels="velocity", sensor_noise=False)
+    assert env.channel_names[:3] == ("base_vx", "base_vy", "base_z")
+    assert env.channel_names[2:] == CHANNEL_NAMES[2:]
+    obs, info = env.reset(seed=0)
+    assert obs[0] == 0.0 and obs[1] == 0.0
+    start = prev = info["base_position"]
+    for n in range(200):
+        obs, _, term, _, info = env.step(trot(n * env.control_dt))
+        pos = info["base_position"]
+        np.testing.assert_allclose(obs[:2], (pos[:2] - prev[:2]) / env.control_dt, atol=1e-5)
+        prev = pos
+        assert not term
+    assert info["x_progress"] == pytest.approx(pos[0] - start[0])  # still a displacement
+    # with noise on, the velocity channels get the "linear_velocity" noise
+    noisy = LaikagoEnv(xy_channels="velocity", noise_std={"linear_velocity": 0.5})
+    obs, _ = noisy.reset(seed=1)
+    assert abs(obs[0]) > 1e-3
+    env.close()
+    noisy.close()
+
+
+def test_action_filter_smooths_a_step_and_resets_with_the_episode() -> None:
+    hz = 5.0
+    env = LaikagoEnv(action_filter_hz=hz, sensor_noise=False)
+    keep = np.exp(-2 * np.pi * hz * env.control_dt)
+    env.reset(seed=0)
+    target = np.full(12, 0.5)
+    for n in range(1, 4):
+        env.step(target)
+        np.testing.assert_allclose(env._filtered_action, 0.5 * (1 - keep**n))
+    env.reset(seed=0)
+    np.testing.assert_array_equal(env._filtered_action, np.zeros(12))
+    # the filtered run moves the joints less in the first step than the unfiltered one
+    plain = LaikagoEnv(sensor_noise=False)
+    q0 = plain.reset(seed=0)[0][9:21]
+    dq_plain = np.abs(plain.step(target)[0][9:21] - q0).max()
+    dq_filtered = np.abs(env.step(target)[0][9:21] - q0).max()
+    assert dq_filtered < 0.5 * dq_plain
+    env.close()
+    plain.close()
 
 
 def test_bad_option_raises_through_gym_make() -> None:

@@ -6,12 +6,14 @@ Conventions (DESIGN.md "Laikago environment"):
   position relative to the episode's start (x, y, z), IMU roll/pitch/yaw and their body
   frame rates, 12 joint angles and 12 joint velocities (SDK motor convention), 4 foot
   contacts (0/1).  Gaussian sensor noise is added unless ``sensor_noise=False``; contacts
-  are never noisy.
+  are never noisy.  With ``xy_channels="velocity"`` channels 0 and 1 are ``base_vx`` and
+  ``base_vy`` instead: the base's world-frame velocity over the last control step (m/s).
 * Action: Box(-1, 1, (12,)) normalised joint position targets, SDK target =
   standing pose + action · action_scale.  **Action rule:** non-finite entries (NaN, ±inf)
   become 0 (the standing pose), then every entry is clipped to [-1, 1]; each control step
   whose action needed either fix adds 1 to ``info["invalid_action_count"]`` (per episode).
-  A wrong shape raises ValueError.
+  A wrong shape raises ValueError.  With ``action_filter_hz`` set, the sanitised action
+  first passes a first-order low-pass filter (state reset to 0 with the episode).
 * Motor model: PD torque ``kp·(q* − q) − kd·q̇`` computed every 1 ms physics step from the
   joint state ``actuator_latency`` old, clipped to the motor torque limits, applied with
   TORQUE_CONTROL (the default velocity motors are disabled).
@@ -61,9 +63,17 @@ from .terrain import TERRAIN_NAMES, TERRAINS, Terrain, make_terrain
 
 REWARDS: tuple[str, ...] = ("dx", "dx_energy")
 
+XY_CHANNELS: tuple[str, ...] = ("displacement", "velocity")
+"""What observation channels 0 and 1 hold: the paper's base displacement x, y from the
+episode's start (``base_x``, ``base_y``), or the base's world-frame velocity over the last
+control step (``base_vx``, ``base_vy``, m/s).  The displacement grows without bound as the
+robot gets faster, so a policy meets values it never trained on; the velocity stays in the
+range of the gait."""
+
 
 NOISE_STD: dict[str, float] = {
     "position": 0.005,
+    "linear_velocity": 0.05,
     "orientation": 0.01,
     "angular_velocity": 0.05,
     "joint_angle": 0.01,
@@ -72,7 +82,7 @@ NOISE_STD: dict[str, float] = {
 """Default standard deviations of the Gaussian sensor noise, per channel group (SI units)."""
 
 _NOISE_GROUPS = (
-    ("position", slice(0, 3)),
+    ("position", slice(0, 3)),  # channels 0 and 1 use "linear_velocity" with xy velocity
     ("orientation", slice(3, 6)),
     ("angular_velocity", slice(6, 9)),
     ("joint_angle", slice(9, 21)),
@@ -115,7 +125,11 @@ class LaikagoEnv(gym.Env):
     ``kp`` (60), ``kd`` (1), ``sensor_noise`` (True/False or a scale factor),
     ``noise_std`` (overrides of :data:`NOISE_STD`), ``reward`` (dx|dx_energy), ``w_v`` (1),
     ``w_e`` (0.005), ``alive_bonus`` (0), ``fall_penalty`` (0), ``episode_steps`` (1000),
-    ``action_scale`` (3 radians for abduction/hip/knee, robot default),
+    ``action_scale`` (radians of SDK angle per unit action for abduction/hip/knee, the
+    robot's default: Laikago 0.4/0.8/0.8), ``action_filter_hz`` (None: off; else the
+    cut-off of a first-order low-pass filter on the normalised action, reset to the
+    standing pose with the episode), ``xy_channels`` (displacement|velocity, see
+    :data:`XY_CHANNELS`),
     ``terrain_params`` (a mapping, see :mod:`htssac.envs.terrain`; its entries may also be
     given as top-level keywords, e.g. ``slope_deg=12``), ``terrain_seed`` (fixes the rough
     heightfield), ``render_mode`` ("rgb_array"), ``render_width``/``render_height``,
@@ -145,6 +159,8 @@ class LaikagoEnv(gym.Env):
         fall_penalty: float = 0.0,
         episode_steps: int = 1000,
         action_scale: tuple[float, float, float] | None = None,
+        action_filter_hz: float | None = None,
+        xy_channels: str = "displacement",
         terrain_params: Mapping[str, Any] | None = None,
         terrain_seed: int | None = None,
         render_mode: str | None = None,
@@ -211,9 +227,14 @@ class LaikagoEnv(gym.Env):
                 raise ValueError(f"unknown noise_std key {key!r}; valid keys: {list(NOISE_STD)}")
             std[key] = _number(f"noise_std[{key!r}]", value, 0.0)
         self.noise_std = std
+        if xy_channels not in XY_CHANNELS:
+            raise ValueError(f"unknown xy_channels {xy_channels!r}; valid: {list(XY_CHANNELS)}")
+        self.xy_channels = xy_channels
         self._noise_vec = np.zeros(len(CHANNEL_NAMES))
         for key, sl in _NOISE_GROUPS:
             self._noise_vec[sl] = std[key] * self.noise_scale
+        if xy_channels == "velocity":
+            self._noise_vec[0:2] = std["linear_velocity"] * self.noise_scale
 
         if reward not in REWARDS:
             raise ValueError(f"unknown reward {reward!r}; valid rewards: {list(REWARDS)}")
@@ -246,9 +267,23 @@ class LaikagoEnv(gym.Env):
             )
         scale = [_number("action_scale", v, 0.0, strict=True) for v in action_scale]
         self.action_scale = np.tile(np.asarray(scale), 4)
+        if action_filter_hz is None:
+            self.action_filter_hz = None
+            self._filter_keep = 0.0
+        else:
+            hz = _number("action_filter_hz", action_filter_hz, 0.0, strict=True)
+            self.action_filter_hz = hz
+            # Exact discretisation of the first-order low-pass y' = 2πf (a − y) over one
+            # control step with the action held: y ← y + (1 − e^{−2πf·dt}) (a − y).
+            self._filter_keep = math.exp(-2.0 * math.pi * hz * self.control_dt)
+        self._filtered_action = np.zeros(12)
 
         # ----- spaces -------------------------------------------------------------------
-        self.channel_names: tuple[str, ...] = CHANNEL_NAMES
+        self.channel_names: tuple[str, ...] = (
+            ("base_vx", "base_vy") + CHANNEL_NAMES[2:]
+            if xy_channels == "velocity"
+            else CHANNEL_NAMES
+        )
         self.observation_space = spaces.Box(-np.inf, np.inf, (len(CHANNEL_NAMES),), np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (12,), np.float32)
 
@@ -377,6 +412,8 @@ class LaikagoEnv(gym.Env):
         pos, _ = self._get_base(self._robot)
         self._start = np.array(pos)
         self._x_prev = float(pos[0])
+        self._xy_prev = (float(pos[0]), float(pos[1]))
+        self._filtered_action = np.zeros(12)
         self._reset_done = True
         obs, info = self._observe()
         return obs, info
@@ -399,6 +436,9 @@ class LaikagoEnv(gym.Env):
         if not self._reset_done:
             raise RuntimeError("call reset() before step()")
         a = self._sanitize(action)
+        if self.action_filter_hz is not None:
+            self._filtered_action = a + self._filter_keep * (self._filtered_action - a)
+            a = self._filtered_action
         target_sdk = self._stand_sdk + a * self.action_scale
         self._motor.set_target((target_sdk + self._off) * self._dir)
 
@@ -466,6 +506,12 @@ class LaikagoEnv(gym.Env):
             + tuple(contacts)
         )
         true[:3] -= self._start
+        if self.xy_channels == "velocity":
+            # Velocity over the last control step (0 at reset), from the true positions.
+            px, py = self._xy_prev
+            true[0] = (pos[0] - px) / self.control_dt
+            true[1] = (pos[1] - py) / self.control_dt
+            self._xy_prev = (float(pos[0]), float(pos[1]))
         true[9:21] *= self._dir  # URDF → SDK motor convention
         true[9:21] -= self._off
         true[21:33] *= self._dir
@@ -491,7 +537,7 @@ class LaikagoEnv(gym.Env):
             "joint_torques": self._last_tau * self._dir,
             "energy": self._energy,
             "fell": fell,
-            "x_progress": float(true[0]),
+            "x_progress": float(pos[0] - self._start[0]),
             "invalid_action_count": self._invalid,
             "terrain_height": ground,
         }
