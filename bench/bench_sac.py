@@ -11,9 +11,8 @@ tau 0.005), learning rate 3e-4, the same torch thread count.  Two figures per li
   ``train_freq=K, gradient_steps=K``; htssac ``update_every=K``, whose default is 50);
 * updates/s: the bare gradient-update loop on a filled buffer.
 
-htssac variants (``--precisions``): ``fp32`` (the default trainer), ``bf16`` (bf16
-autocast products) and ``fp32-autograd``, the default trainer with SAC's hand-derived
-gradients switched off, so that the same run shows what they are worth.
+htssac variants (``--precisions``): ``fp32`` (the default trainer) and ``bf16`` (bf16
+autocast products).
 
 Both libraries run under the same glibc malloc settings, the ones htssac's trainer sets
 process-wide (``htssac.training.loop.keep_freed_memory``); they are set first thing.
@@ -48,29 +47,13 @@ def _env_kwargs(env_id: str) -> dict:
 
 
 # ----- htssac -------------------------------------------------------------------------------------
-VARIANTS = ("fp32", "fp32-autograd", "bf16")
+VARIANTS = ("fp32", "bf16")
 
 
 @contextlib.contextmanager
 def _variant(name: str):
-    """The trainer's precision for variant ``name``; ``fp32-autograd`` also makes every SAC
-    built inside the block take its autograd update path."""
-    from htssac.agents import SAC
-
-    if name != "fp32-autograd":
-        yield name
-        return
-    init = SAC.__init__
-
-    def autograd_init(self, *args, **kwargs):
-        init(self, *args, **kwargs)
-        self.hand_backward = False
-
-    SAC.__init__ = autograd_init
-    try:
-        yield "fp32"
-    finally:
-        SAC.__init__ = init
+    """The trainer's precision for variant ``name``."""
+    yield name
 
 
 def htssac_steps_per_s(
@@ -183,7 +166,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
         "--precisions", nargs="+", default=list(VARIANTS), choices=VARIANTS,
-        help="htssac variants to time (fp32-autograd: SAC's hand-derived gradients off)",
+        help="htssac variants to time",
     )  # fmt: skip
     parser.add_argument("--json", help="also write the figures to this JSON file")
     args = parser.parse_args()

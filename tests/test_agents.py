@@ -221,35 +221,6 @@ def test_sac_log_prob_is_the_tanh_gaussian_density():
     torch.testing.assert_close(logp[ok], ref[ok], rtol=1e-4, atol=1e-4)
 
 
-@pytest.mark.parametrize("cls", [SAC, TD3])
-def test_fast_adam_step_is_bit_identical_to_optimizer_step(cls):
-    layout = HistoryLayout(NAMES, (3, 1, 2, 1))
-    torch.manual_seed(0)
-    agent = cls(layout, 2, -np.ones(2), np.ones(2), hidden_sizes=(32, 32))
-    ref = copy.deepcopy(agent)
-
-    def plain_step(opt):
-        opt.step()
-        opt.zero_grad(set_to_none=True)
-
-    ref._step = plain_step
-    b = _batch(layout)
-    for _ in range(4):
-        rng = torch.get_rng_state()
-        agent.update(b)
-        torch.set_rng_state(rng)
-        ref.update(b)
-    for name, module in agent.modules().items():
-        for p, q in zip(module.parameters(), ref.modules()[name].parameters(), strict=True):
-            assert torch.equal(p, q), name
-            assert p.grad is None
-    for name, opt in agent.optimizers().items():
-        state, ref_state = opt.state_dict()["state"], ref.optimizers()[name].state_dict()["state"]
-        for k in state:
-            for key in ("step", "exp_avg", "exp_avg_sq"):
-                assert torch.equal(state[k][key], ref_state[k][key]), (name, k, key)
-
-
 def test_update_leaves_denormals_enabled():
     """FTZ/DAZ is on inside the update only: afterwards denormals compute as before."""
     layout = HistoryLayout.uniform(NAMES, 1)
@@ -258,30 +229,6 @@ def test_update_leaves_denormals_enabled():
     before = float(tiny * 2.0)
     agent.update(_batch(layout))
     assert float(tiny * 2.0) == before
-
-
-@pytest.mark.parametrize("hidden", [(32, 32), (16,)])
-def test_numpy_acting_matches_the_torch_policy(hidden):
-    from htssac.agents.sac import OffPolicyAgent
-
-    layout = HistoryLayout.uniform(NAMES, 1)
-    agent = SAC(layout, 2, np.array([-2.0, 0.0]), np.array([2.0, 0.5]), hidden_sizes=hidden)
-    x = np.random.default_rng(0).normal(size=layout.width).astype(np.float32)
-    for _ in range(2):  # before and after an update: the numpy views follow the parameters
-        for det in (True, False):
-            torch.manual_seed(1)
-            a = agent.act(x, det)
-            torch.manual_seed(1)
-            b = OffPolicyAgent.act(agent, x, det)
-            assert a.dtype == np.float32 and a.shape == (2,)
-            np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
-        agent.update(_batch(layout))
-    clone = SAC(layout, 2, np.array([-2.0, 0.0]), np.array([2.0, 0.5]), hidden_sizes=hidden)
-    clone.load_state_dict(agent.state_dict())
-    np.testing.assert_allclose(clone.act(x, True), agent.act(x, True), rtol=1e-6)
-    grouped = SAC(HistoryLayout(NAMES, (3, 1, 2, 1)), 2, -np.ones(2), np.ones(2), (16,),
-                  encoder="grouped")  # fmt: skip
-    assert grouped.actor.act_numpy(np.zeros(grouped.actor.encoder.out_dim), True) is None
 
 
 def _recording_steps(agent):
@@ -297,85 +244,74 @@ def _recording_steps(agent):
     return seen
 
 
+def _textbook_sample(actor, obs):
+    """A tanh-Gaussian sample and its log-density by the change-of-variables formula."""
+    mean, log_std = actor(obs)
+    u = mean + log_std.exp() * torch.randn_like(mean)
+    scale, bias = actor.action_scale, actor.action_bias
+    logp = torch.distributions.Normal(mean, log_std.exp()).log_prob(u)
+    logp = (logp - torch.log(scale * (1 - torch.tanh(u) ** 2) + 1e-12)).sum(-1)
+    return torch.tanh(u) * scale + bias, logp
+
+
 @pytest.mark.parametrize("auto_entropy", [True, False])
-@pytest.mark.parametrize(("lengths", "hidden"), [
-    ((1, 1, 1, 1), (32, 32)), ((3, 1, 2, 1), (16,)), ((2, 2, 1, 1), (8, 24, 16)),
-])  # fmt: skip
-def test_hand_backward_matches_autograd(lengths, hidden, auto_entropy):
-    """SAC's hand-derived gradients (plain MLPs, fp32) equal autograd's, update by update."""
+@pytest.mark.parametrize(("lengths", "hidden"), [((1, 1, 1, 1), (32, 32)), ((3, 1, 2, 1), (16,))])
+def test_sac_update_applies_the_textbook_losses(lengths, hidden, auto_entropy):
+    """The critic gradient and the actor loss of one update equal an independent
+    computation of SAC's equations (same random draws, torch.distributions density)."""
     layout = HistoryLayout(NAMES, lengths)
     torch.manual_seed(0)
     low, high = np.array([-2.0, 0.0]), np.array([2.0, 0.5])  # scale and offset both matter
-    hand = SAC(layout, 2, low, high, hidden_sizes=hidden, alpha=0.3, auto_entropy=auto_entropy)
-    ref = copy.deepcopy(hand)
-    ref.hand_backward = False
-    assert hand._plain_params() is not None and ref._plain_params() is None
-    seen_hand, seen_ref = _recording_steps(hand), _recording_steps(ref)
-    for i in range(4):
-        b = _batch(layout, seed=i)
-        torch.manual_seed(10 + i)
-        out = hand.update(b)
-        torch.manual_seed(10 + i)
-        out_ref = ref.update(b)
-        for key in ("q_loss", "pi_loss"):
-            torch.testing.assert_close(out[key], out_ref[key], rtol=1e-5, atol=1e-6)
-            assert out[key].dim() == 0 and not out[key].requires_grad
-    assert len(seen_hand) == len(seen_ref) > 0
-    for g, g_ref in zip(seen_hand, seen_ref, strict=True):
-        assert g.shape == g_ref.shape
-        torch.testing.assert_close(g, g_ref, rtol=1e-4, atol=1e-5 * float(g_ref.abs().max()))
-    for name, module in hand.modules().items():
-        for p, q in zip(module.parameters(), ref.modules()[name].parameters(), strict=True):
-            torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-6)
-    torch.testing.assert_close(hand.log_alpha, ref.log_alpha)
+    agent = SAC(layout, 2, low, high, hidden_sizes=hidden, alpha=0.3, auto_entropy=auto_entropy)
+    ref = copy.deepcopy(agent)
+    seen = _recording_steps(agent)
+    b = _batch(layout, n=64)
+    torch.manual_seed(10)
+    out = agent.update(b)
+
+    torch.manual_seed(10)
+    alpha = ref.log_alpha.detach().exp()
+    with torch.no_grad():
+        a2, logp2 = _textbook_sample(ref.actor, b.next_obs)
+        q_next = ref.critic_target(b.next_obs, a2).min(0).values - alpha * logp2
+        y = b.rew + ref.gamma * (1 - b.terminated) * q_next
+    q = ref.critic(b.obs, b.act)
+    q_loss = ((q[0] - y) ** 2).mean() + ((q[1] - y) ** 2).mean()
+    critic_grads = torch.autograd.grad(q_loss, list(ref.critic.parameters()))
+    torch.testing.assert_close(out["q_loss"], q_loss.detach(), rtol=1e-4, atol=1e-5)
+    for g, g_ref in zip(seen[: len(critic_grads)], critic_grads, strict=True):
+        torch.testing.assert_close(g, g_ref, rtol=1e-4, atol=1e-6)
+
+    ref.critic.load_state_dict(agent.critic.state_dict())  # the actor sees the stepped critic
+    with torch.no_grad():
+        a, logp = _textbook_sample(ref.actor, b.obs)
+        pi_loss = (alpha * logp - ref.critic(b.obs, a).min(0).values).mean()
+    torch.testing.assert_close(out["pi_loss"], pi_loss, rtol=1e-4, atol=1e-5)
+    assert all(o.dim() == 0 and not o.requires_grad for o in out.values())
+    if auto_entropy:  # d/d log α of −log α (log π + H̄): −mean(log π + H̄)
+        g_alpha = seen[-1]
+        torch.testing.assert_close(
+            g_alpha, -(logp + agent.target_entropy).mean(), rtol=1e-4, atol=1e-5
+        )
+    else:
+        assert float(agent.log_alpha) == pytest.approx(np.log(0.3))
 
 
-def test_hand_backward_applies_to_plain_fp32_networks_only():
-    layout = HistoryLayout(NAMES, (3, 1, 2, 1))
-    box = (-np.ones(2), np.ones(2))
-    assert SAC(layout, 2, *box, hidden_sizes=(8,))._plain_params() is not None
-    assert SAC(layout, 2, *box, hidden_sizes=(8,), encoder="grouped")._plain_params() is None
-    assert SAC(layout, 2, *box, hidden_sizes=(8,), precision="bf16")._plain_params() is None
-    hooked = SAC(layout, 2, *box, hidden_sizes=(8,))
-    calls = []
-    hooked.critic.q[0].register_forward_hook(lambda *a: calls.append(1))
-    assert hooked._plain_params() is None
-    hooked.update(_batch(layout))
-    assert calls  # the hook ran: the update went through the modules
-    outer = SAC(layout, 2, *box, hidden_sizes=(8,))
-    outer.actor.register_forward_hook(lambda *a: calls.append(2))
-    assert outer._plain_params() is None
-    frozen = SAC(layout, 2, *box, hidden_sizes=(8,))
-    frozen.actor.net[0].requires_grad_(False)
-    assert frozen._plain_params() is None
-
-
-@pytest.mark.parametrize("precision", ["fp32", "bf16"])
-@pytest.mark.parametrize(("encoder", "lengths", "hidden"), [
-    ("flat", (1, 1, 1, 1), (32, 32)), ("flat", (1, 1, 1, 1), (16,)),
-    ("grouped", (3, 1, 2, 1), (16, 16, 16)),
-])  # fmt: skip
-def test_frozen_min_q_matches_autograd(encoder, lengths, hidden, precision):
-    """The per-row backward through the minimising critic equals autograd's."""
-    layout = HistoryLayout(NAMES, lengths)
-    critic = EnsembleCritic(layout, 3, hidden, 2, encoder).requires_grad_(False)
-    obs = torch.randn(300, layout.width)
-    act = torch.randn(300, 3, requires_grad=True)
-    w = torch.randn(300)
-    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
-        ref = critic(obs, act).min(0).values
-        g_ref = torch.autograd.grad((ref * w).sum(), act)[0]
-        q = critic.min_q(obs, act)
-        g = torch.autograd.grad((q * w).sum(), act)[0]
-    assert torch.equal(q, ref)
-    assert g.dtype == torch.float32
-    if precision == "fp32":
-        torch.testing.assert_close(g, g_ref, rtol=1e-5, atol=1e-6)
-    else:  # both bf16 products; the order of roundings differs (ours is the finer one)
-        torch.testing.assert_close(g, g_ref, rtol=0.05, atol=0.02 * float(g_ref.abs().max()))
-    critic.requires_grad_(True)  # a trainable critic takes the plain autograd path
-    q = critic.min_q(obs, act)
-    assert "MinBackward" in type(q.grad_fn).__name__
+def test_critic_layer_norm_option():
+    layout = HistoryLayout.uniform(NAMES, 1)
+    agent = SAC(layout, 2, -np.ones(2), np.ones(2), hidden_sizes=(16, 16), critic_layer_norm=True)
+    norms = [m for m in agent.critic.q if isinstance(m, torch.nn.LayerNorm)]
+    assert len(norms) == 2 and not any(
+        isinstance(m, torch.nn.LayerNorm) for m in agent.actor.modules()
+    )
+    before = copy.deepcopy(agent.critic.state_dict())
+    agent.update(_batch(layout))
+    assert any(not torch.equal(v, agent.critic.state_dict()[k]) for k, v in before.items())
+    clone = SAC(layout, 2, -np.ones(2), np.ones(2), hidden_sizes=(16, 16), critic_layer_norm=True)
+    clone.load_state_dict(agent.state_dict())
+    obs = torch.randn(5, layout.width)
+    act = torch.rand(5, 2) * 2 - 1
+    torch.testing.assert_close(clone.critic(obs, act), agent.critic(obs, act))
 
 
 @pytest.mark.parametrize(

@@ -18,7 +18,7 @@ from htssac.layout import HistoryLayout
 from .args import check_common, in_range, non_negative_float, positive_int
 from .buffer import Batch
 from .networks import DeterministicActor, EnsembleCritic
-from .sac import OffPolicyAgent
+from .off_policy import OffPolicyAgent
 
 
 class TD3(OffPolicyAgent):
@@ -104,11 +104,10 @@ class TD3(OffPolicyAgent):
 
         self.n_updates += 1
         if self.n_updates % self.policy_delay == 0:
-            critic_params = self.critic_opt.param_groups[0]["params"]
-            self._requires_grad(critic_params, False)
+            self.critic.requires_grad_(False)  # the actor's loss trains the actor only
             with self._amp():
                 pi_loss = -self.critic(b.obs, self.actor(b.obs))[0].mean()
-            self._requires_grad(critic_params, True)
+            self.critic.requires_grad_(True)
             pi_loss.backward()
             self._step(self.actor_opt)
             self.polyak_update()
