@@ -82,6 +82,9 @@ def test_toml_and_overrides(tmp_path):
         ({"encoder": "lstm"}, "unknown encoder"),
         ({"gamma": 1.5}, "gamma"),
         ({"env_id": "NoSuchEnv-v9"}, "cannot make environment"),
+        ({"utd": 0.0}, "utd must be positive"),
+        ({"utd": 0.001}, "at least one update per block"),
+        ({"algo": "td3", "critic_layer_norm": True}, "critic_layer_norm is a SAC option"),
     ],
 )
 def test_bad_config_is_one_clear_error_before_training(tmp_path, kw, match):
@@ -218,6 +221,24 @@ def test_refused_resume_changes_nothing(tmp_path, change, match):
     with pytest.raises(ValueError, match=match):
         train(quick(total_steps=200).with_overrides(change, from_text=False), run, resume=True)
     assert _snapshot(run) == before
+
+
+def test_utd_sets_the_updates_per_block_and_survives_resume(tmp_path, monkeypatch):
+    from htssac.agents import SAC
+
+    calls = []
+    update = SAC.update
+    monkeypatch.setattr(SAC, "update", lambda self, b: calls.append(1) or update(self, b))
+    cfg = quick(total_steps=200, utd=2.0, critic_layer_norm=True)
+    assert cfg.updates_per_block == 100
+    train(cfg, tmp_path / "run")
+    assert len(calls) == 3 * 100  # blocks at steps 100, 150, 200: two updates per step
+    saved = TrainConfig.from_json(tmp_path / "run" / "config.json")
+    assert saved.utd == 2.0 and saved.critic_layer_norm
+    assert train(saved.with_overrides({"total_steps": 300}), tmp_path / "run", True)["step"] == 300
+    assert len(calls) == 5 * 100
+    with pytest.raises(ValueError, match="critic_layer_norm"):  # a different network
+        train(saved.with_overrides({"critic_layer_norm": False}), tmp_path / "run", True)
 
 
 def test_resuming_a_finished_run_is_a_no_op(tmp_path, capsys):
@@ -460,9 +481,12 @@ def _best_eval(run: Path) -> float:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("precision", ["fp32", "bf16"])
-def test_sac_learns_pendulum(tmp_path, precision):
-    train(_pendulum("sac", 6000, precision=precision), tmp_path / "run")
+@pytest.mark.parametrize(
+    "options",
+    [{"precision": "fp32"}, {"precision": "bf16"}, {"critic_layer_norm": True, "utd": 2.0}],
+)
+def test_sac_learns_pendulum(tmp_path, options):
+    train(_pendulum("sac", 6000, **options), tmp_path / "run")
     assert _best_eval(tmp_path / "run") > -300
 
 

@@ -50,10 +50,12 @@ class TrainConfig:
     start_steps: int = 10_000
     update_after: int = 1000
     update_every: int = 50
+    utd: float = 1.0  # gradient updates per environment step (update-to-data ratio)
     polyak: float = 0.995
     alpha: float = 0.2
     auto_entropy: bool = True
     target_entropy: float | None = None
+    critic_layer_norm: bool = False  # SAC family: LayerNorm after each hidden critic layer
     # TD3 / DDPG
     act_noise: float = 0.1
     target_noise: float = 0.2
@@ -169,6 +171,11 @@ class TrainConfig:
         return int(self.total_steps or self.epochs * self.steps_per_epoch)
 
     @property
+    def updates_per_block(self) -> int:
+        """Gradient updates after every ``update_every`` environment steps."""
+        return int(round(self.update_every * self.utd))
+
+    @property
     def is_laikago(self) -> bool:
         return self.env_id.startswith("htssac/")
 
@@ -214,6 +221,13 @@ class TrainConfig:
             raise ValueError(f"polyak must be in [0, 1), got {self.polyak}")
         if self.lr <= 0 or self.alpha <= 0:
             raise ValueError("lr and alpha must be positive")
+        if not self.utd > 0 or self.updates_per_block < 1:
+            raise ValueError(
+                f"utd must be positive and give at least one update per block of "
+                f"update_every={self.update_every} steps, got utd={self.utd}"
+            )
+        if self.critic_layer_norm and self.algo not in ("sac", "td-sac", "hts-sac"):
+            raise ValueError(f"critic_layer_norm is a SAC option; algo is {self.algo!r}")
         if self.algo == "hts-sac" and not self.layout:
             raise ValueError("hts-sac needs a layout: pass --layout layout.json")
         if self.layout and not Path(self.layout).is_file():

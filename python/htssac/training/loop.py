@@ -321,7 +321,8 @@ def build_agent(config: TrainConfig, layout: HistoryLayout, act_space, device):
     if config.algo in ("sac", "td-sac", "hts-sac"):
         return SAC(
             layout, a_dim, low, high, alpha=config.alpha, **off_policy,
-            auto_entropy=config.auto_entropy, target_entropy=config.target_entropy, **common,
+            auto_entropy=config.auto_entropy, target_entropy=config.target_entropy,
+            critic_layer_norm=config.critic_layer_norm, **common,
         )  # fmt: skip
     if config.algo == "td3":
         return TD3(
@@ -345,6 +346,7 @@ def build_agent(config: TrainConfig, layout: HistoryLayout, act_space, device):
 # what a resumed run must keep: its environment (and world seed) and its networks
 FIXED_ON_RESUME = (
     "algo", "env_id", "terrain", "env_options", "encoder", "hidden_sizes", "history", "seed",
+    "critic_layer_norm",
 )  # fmt: skip
 
 
@@ -650,7 +652,7 @@ def _train_off_policy(config, out_dir, env, eval_env, layout, names, device, res
                 x = hist.push(obs)
 
             if step >= config.update_after and step % config.update_every == 0:
-                batches = buffer.sample_batches(config.update_every, config.batch_size, layout)
+                batches = buffer.sample_batches(config.updates_per_block, config.batch_size, layout)
                 for batch in batches:
                     out = agent.update(batch)
                     for k, v in out.items():
