@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import sys
 
 import pytest
 
@@ -159,3 +160,13 @@ def test_sweep_evaluates_laikago_runs(tmp_path):
         out, specs, num_cpus=2, evaluate={"terrains": ["flat"], "steps": 10}, log=None
     )
     assert again["counts"] == {"skipped": 1} and not ray.is_initialized()
+
+
+def test_sweep_without_ray_says_how_to_install_it(tmp_path, capsys, monkeypatch):
+    from htssac import cli
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray now fails as if not installed
+    args = ["sweep", "--algos", "sac", "--seeds", "0", "--out", str(tmp_path / "s")]
+    assert cli.main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert "pip install 'htssac[sweep]'" in err and len(err.splitlines()) == 1

@@ -225,7 +225,12 @@ def run_sweep(
     workers (Ray runtime environment ``py_modules``) instead of relying on an install
     there.  Run folders must be on storage that the driver and the workers share.
     """
-    import ray
+    try:
+        import ray
+    except ModuleNotFoundError:
+        raise ValueError(
+            "htssac sweep needs Ray, an optional extra: pip install 'htssac[sweep]'"
+        ) from None
 
     if num_cpus is not None and (isinstance(num_cpus, bool) or int(num_cpus) < 1):
         raise ValueError(f"num_cpus must be at least 1, got {num_cpus}")
