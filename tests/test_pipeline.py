@@ -67,6 +67,20 @@ def test_profiles_and_overrides():
         settings_from_args("quick", {}, ["nokeyvalue"])
 
 
+def test_paper_profile_trains_the_recipe_of_configs_paper_toml():
+    """The walking recipe is written twice (the profile ships in the wheel, the TOML file
+    is for `htssac train --config`): they must agree on every key the profile sets."""
+    from pathlib import Path
+
+    from htssac.pipeline import PAPER_TRAIN
+    from htssac.training import TrainConfig
+
+    toml = TrainConfig.from_toml(Path(__file__).resolve().parents[1] / "configs" / "paper.toml")
+    profile = TrainConfig().with_overrides(PAPER_TRAIN, from_text=False)
+    for key in PAPER_TRAIN:
+        assert getattr(toml, key) == getattr(profile, key), key
+
+
 def test_end_to_end(tmp_path):
     run = tmp_path / "pipe"
     settings = _tiny(tmp_path)

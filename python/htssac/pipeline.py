@@ -83,14 +83,17 @@ QUICK_TRAIN = {
 
 PAPER_TRAIN = {
     "hidden_sizes": (256, 256),
-    "steps_per_epoch": 1000,
+    "steps_per_epoch": 5000,
     "start_steps": 10_000,
     "update_after": 1000,
-    "gamma": 0.99,
+    "update_every": 50,
+    "gamma": 0.999,
     "eval_episodes": 1,
     "eval_steps": 1000,
+    "env_options": {"xy_channels": "velocity", "w_v": 100.0},
 }
-"""Training overrides of the ``paper`` profile (the paper's vocabulary, GPU-sized)."""
+"""Training overrides of the ``paper`` profile: the walking recipe of ``configs/paper.toml``
+(docs/learning/), which a test keeps in agreement with this table."""
 
 
 def profile_settings(profile: str) -> PipelineSettings:
