@@ -47,6 +47,16 @@ TERRAINS: tuple[str, ...] = ("flat", "slope", "stairs", "rough")
 ENV_ID = "htssac/Laikago-v0"
 LEG_NAMES = ("FR", "FL", "RR", "RL")
 
+WALK_SPEED = 0.4
+"""m/s over the full run that a fall-free run must reach to count as walking (DESIGN.md)."""
+
+
+def walks(speed: float, fell: bool, steps_survived: int, steps: int = 1000) -> bool:
+    """The walking criterion of time-to-walk (DESIGN.md): a run of ``steps`` control steps
+    that survived all of them without a fall at ``speed`` >= :data:`WALK_SPEED` m/s, the
+    speed measured as distance over the full run's duration."""
+    return (not fell) and int(steps_survived) >= int(steps) and float(speed) >= WALK_SPEED
+
 
 def parse_terrains(spec: str | Sequence[str] | None) -> list[str]:
     """``"all"`` / ``None`` → the four terrains; ``"flat,slope"`` → those (validated)."""
