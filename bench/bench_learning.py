@@ -143,7 +143,7 @@ def _run_sb3(seed: int, args: argparse.Namespace, run_dir: Path) -> list[dict]:
 
     import htssac  # noqa: F401  (registers the environment)
     from htssac.evaluation import evaluate_policy, rollout, walks
-    from htssac.report import atomic_write_csv
+    from htssac.fileio import atomic_write_csv
 
     cfg = _htssac_config("sac", seed, args)  # the same environment and gamma
     env_kwargs = {**cfg.env_kwargs, "terrain": "flat"}
@@ -193,8 +193,8 @@ def _run_sb3(seed: int, args: argparse.Namespace, run_dir: Path) -> list[dict]:
 
 def run_one(method: str, seed: int, args: argparse.Namespace) -> dict[str, Any]:
     """Train and evaluate one (method, seed); write and return its result."""
-    from htssac.report import atomic_write_csv, atomic_write_json
-    from htssac.training.loop import keep_freed_memory
+    from htssac.fileio import atomic_write_csv, atomic_write_json
+    from htssac.training.machine import keep_freed_memory
 
     keep_freed_memory()
     run_dir = Path(args.out) / "runs" / f"{method}-s{seed}"
@@ -281,8 +281,8 @@ def _machine() -> str:
 
 def write_summary(out: Path, note: str = "") -> str:
     """Rebuild ``summary.md``/``.csv``, ``curves.csv`` and ``curves.png`` from the runs."""
-    from htssac.fileio import atomic_write_text
-    from htssac.report import atomic_savefig, atomic_write_csv, markdown_table, pyplot
+    from htssac.fileio import atomic_write_csv, atomic_write_text
+    from htssac.report import atomic_savefig, markdown_table, pyplot
 
     runs = _read_runs(out)
     rows, curves = [], []

@@ -15,7 +15,7 @@ htssac variants (``--precisions``): ``fp32`` (the default trainer) and ``bf16`` 
 autocast products).
 
 Both libraries run under the same glibc malloc settings, the ones htssac's trainer sets
-process-wide (``htssac.training.loop.keep_freed_memory``); they are set first thing.
+process-wide (``htssac.training.machine.keep_freed_memory``); they are set first thing.
 
 Usage::
 
@@ -91,7 +91,7 @@ def htssac_steps_per_s(
 def htssac_updates_per_s(env_id: str, updates: int, seed: int, variant: str = "fp32") -> np.ndarray:
     from htssac.agents import SAC, ReplayBuffer
     from htssac.layout import HistoryLayout
-    from htssac.training.loop import channel_names_of
+    from htssac.envs.wrappers import channel_names_of
 
     torch.manual_seed(seed)
     env = gym.make(env_id, **_env_kwargs(env_id))
@@ -174,7 +174,7 @@ def main() -> None:
         parser.error("--update-every, --steps, --updates and --threads must be positive")
 
     import htssac  # noqa: F401  (registers the Laikago env)
-    from htssac.training.loop import keep_freed_memory
+    from htssac.training.machine import keep_freed_memory
 
     torch.set_num_threads(args.threads)
     # htssac's train() sets glibc's malloc thresholds process-wide; setting them before

@@ -9,14 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from htssac.report import (
-    algo_label,
-    atomic_write_csv,
-    atomic_write_json,
-    compare_runs,
-    mean_ci80,
-    read_run,
-)
+from htssac.fileio import atomic_write_csv, atomic_write_json
+from htssac.report import algo_label, compare_runs, mean_ci80, read_run
 
 TERRAINS = ("flat", "slope", "stairs", "rough")
 

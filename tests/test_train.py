@@ -333,7 +333,7 @@ def test_config_types_are_strict_in_files_and_checked_in_python(tmp_path):
 
 
 def test_a_run_folder_in_use_is_refused(tmp_path):
-    from htssac.training.loop import RunFolderLock
+    from htssac.training.run_folder import RunFolderLock
 
     run = tmp_path / "run"
     train(quick(total_steps=200), run)

@@ -32,16 +32,8 @@ from typing import Any
 
 import numpy as np
 
-from .report import (
-    atomic_savefig,
-    atomic_write_bytes,
-    atomic_write_csv,
-    atomic_write_json,
-    atomic_write_text,
-    markdown_table,
-    pyplot,
-    tidy_markdown,
-)
+from .fileio import atomic_write_bytes, atomic_write_csv, atomic_write_json, atomic_write_text
+from .report import atomic_savefig, markdown_table, pyplot, tidy_markdown
 
 TERRAINS: tuple[str, ...] = ("flat", "slope", "stairs", "rough")
 ENV_ID = "htssac/Laikago-v0"
@@ -160,13 +152,14 @@ class Trace:
 
 
 def env_dt(env: Any) -> float:
-    """Control step of an environment: ``dt`` or ``control_dt`` of the unwrapped env."""
+    """Control step of an environment: ``control_dt`` or ``dt`` of the unwrapped env, NaN
+    when it has neither (speeds are then NaN, not made up)."""
     base = getattr(env, "unwrapped", env)
     for name in ("control_dt", "dt"):
         value = getattr(base, name, None)
         if isinstance(value, (int, float)) and value > 0:
             return float(value)
-    return 0.01
+    return math.nan
 
 
 def rollout(
@@ -178,7 +171,14 @@ def rollout(
     seed: int | None = None,
     render_every: int = 0,
 ) -> Trace:
-    """Run ``policy`` for up to ``steps`` control steps (stops at a fall)."""
+    """Run ``policy`` for up to ``steps`` control steps (stops at a fall or truncation).
+
+    The one evaluation rollout: ``htssac evaluate`` and training's per-epoch evaluation
+    both run it.  An environment that truncates first (a shorter episode) gives a run of
+    that length: its ``steps``, over which the speed is measured, is what it ran.  Envs
+    without ``info["base_position"]`` (not the Laikago) record NaN positions, so their
+    speed is NaN while return, steps and falls are still measured.
+    """
     obs, info = env.reset(seed=seed)
     recs: dict[str, list[Any]] = {k: [] for k in _INFO_KEYS}
     energy, reward = [0.0], [0.0]
@@ -197,6 +197,8 @@ def rollout(
             frames.append(np.asarray(env.render()))
         if terminated or truncated:
             fell = bool(info.get("fell", terminated))
+            if truncated and not terminated:
+                steps = n
             break
     arr = {
         k: np.asarray(v, dtype=bool if k == "foot_contacts" else np.float64)
@@ -237,7 +239,7 @@ def _record(recs: dict[str, list[Any]], info: Mapping[str, Any]) -> None:
         if key in info:
             recs[key].append(np.asarray(info[key]).reshape(-1)[:width])
         elif key == "base_position":
-            raise ValueError("the environment's info has no 'base_position'")
+            recs[key].append(np.full(width, np.nan))
         else:
             recs[key].append(np.zeros(width))
 

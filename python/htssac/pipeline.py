@@ -28,7 +28,8 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from .report import atomic_write_json, atomic_write_text, compare_runs, markdown_table
+from .fileio import atomic_write_json, atomic_write_text
+from .report import compare_runs, markdown_table
 
 STAGES = ("collect", "select", "train", "evaluate", "report")
 

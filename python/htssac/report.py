@@ -28,28 +28,11 @@ from typing import Any
 
 import numpy as np
 
-from .fileio import atomic_write_bytes, atomic_write_text
+from .fileio import atomic_write_bytes, atomic_write_csv, atomic_write_json, atomic_write_text
 
 # --------------------------------------------------------------------------------------
 # atomic writers
 # --------------------------------------------------------------------------------------
-
-
-def atomic_write_json(path: str | os.PathLike[str], data: Any) -> Path:
-    """Write ``data`` as indented JSON to ``path`` atomically (NaN → null)."""
-    return atomic_write_text(path, json.dumps(_jsonable(data), indent=2) + "\n")
-
-
-def atomic_write_csv(
-    path: str | os.PathLike[str], rows: Sequence[Mapping[str, Any]], columns: Sequence[str]
-) -> Path:
-    """Write ``rows`` (dicts) as CSV with the given column order, atomically."""
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=list(columns), extrasaction="ignore")
-    writer.writeheader()
-    for row in rows:
-        writer.writerow({k: _csv_cell(row.get(k)) for k in columns})
-    return atomic_write_text(path, buf.getvalue())
 
 
 def atomic_savefig(fig: Any, path: str | os.PathLike[str], dpi: int = 110) -> Path:
@@ -70,35 +53,6 @@ def pyplot() -> Any:
     import matplotlib.pyplot as plt
 
     return plt
-
-
-def _csv_cell(value: Any) -> Any:
-    if isinstance(value, float):
-        return "" if math.isnan(value) else f"{value:.6g}"
-    if isinstance(value, (np.floating,)):
-        return _csv_cell(float(value))
-    if isinstance(value, (np.integer,)):
-        return int(value)
-    return "" if value is None else value
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, Mapping):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, (np.bool_,)):
-        return bool(value)
-    if isinstance(value, (np.integer,)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        value = float(value)
-        return None if not math.isfinite(value) else value
-    if isinstance(value, Path):
-        return str(value)
-    return value
 
 
 def markdown_table(

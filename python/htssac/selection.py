@@ -31,17 +31,9 @@ from typing import Any
 
 import numpy as np
 
-from .fileio import require_npz
+from .fileio import atomic_write_csv, atomic_write_json, atomic_write_text, require_npz
 from .layout import HistoryLayout
-from .report import (
-    atomic_savefig,
-    atomic_write_csv,
-    atomic_write_json,
-    atomic_write_text,
-    markdown_table,
-    pyplot,
-    tidy_markdown,
-)
+from .report import atomic_savefig, markdown_table, pyplot, tidy_markdown
 
 THRESHOLD_KEYS = ("theta_a", "theta_b", "theta_c", "theta_d")
 

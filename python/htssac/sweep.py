@@ -26,7 +26,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .report import atomic_write_json, atomic_write_text, markdown_table
+from .fileio import atomic_write_json, atomic_write_text
+from .report import markdown_table
 
 
 @dataclass(frozen=True)

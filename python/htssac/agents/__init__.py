@@ -6,9 +6,11 @@ They share one replay buffer (:mod:`.buffer`), one MLP builder and the history e
 
 from __future__ import annotations
 
+from htssac.choices import ENCODERS
+
 from .buffer import Batch, ReplayBuffer
 from .ddpg import DDPG
-from .networks import ENCODERS, make_encoder, mlp
+from .networks import make_encoder, mlp
 from .ppo import PPO
 from .sac import SAC
 from .td3 import TD3

@@ -17,9 +17,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from htssac.choices import ENCODERS
 from htssac.layout import HistoryLayout
-
-ENCODERS = ("flat", "grouped")
 
 
 class BatchedLinear(nn.Module):

@@ -13,10 +13,10 @@ from typing import Any
 import numpy as np
 import torch
 
+from htssac.choices import PRECISIONS
+
 from .args import check_obs
 from .buffer import Batch
-
-PRECISIONS = ("fp32", "bf16")
 
 
 class OffPolicyAgent:

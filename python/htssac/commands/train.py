@@ -7,6 +7,8 @@ import json
 import math
 from pathlib import Path
 
+from htssac.choices import ALGOS
+
 HELP = "train an agent (sac, td-sac, hts-sac, td3, ddpg, ppo) or resume a run"
 DESCRIPTION = (
     "Train one agent into a run folder (config.json, metrics.csv, tensorboard/, "
@@ -15,7 +17,6 @@ DESCRIPTION = (
     "`htssac train --resume RUN_DIR` continues a killed run from its last checkpoint."
 )
 
-ALGOS = ("sac", "td-sac", "hts-sac", "td3", "ddpg", "ppo")
 
 # flag -> config key, for the explicit flags (None = not given)
 _FLAGS = {

@@ -18,7 +18,7 @@ from .laikago import MAX_TILT, NOISE_STD, REWARDS, LaikagoEnv
 from .render import record_rollout, write_rollout
 from .robots import ROBOTS, RobotSpec
 from .terrain import TERRAIN_NAMES, make_terrain
-from .wrappers import HistoryWrapper
+from .wrappers import HistoryWrapper, channel_names_of
 
 __all__ = [
     "MAX_TILT",
@@ -27,6 +27,7 @@ __all__ = [
     "ROBOTS",
     "TERRAIN_NAMES",
     "HistoryWrapper",
+    "channel_names_of",
     "LaikagoEnv",
     "RobotSpec",
     "make_terrain",

@@ -25,17 +25,27 @@ from gymnasium import spaces
 from ..layout import HistoryLayout
 
 
+def channel_names_of(env: gym.Env) -> tuple[str, ...]:
+    """The environment's channel names; ``obs0, obs1, ...`` for generic Box envs."""
+    names = getattr(env.unwrapped, "channel_names", None)
+    if names is not None:
+        return tuple(names)
+    return tuple(f"obs{i}" for i in range(int(np.prod(env.observation_space.shape))))
+
+
 class HistoryWrapper(gym.Wrapper):
     """Turn the raw observation into ``layout``'s flat history vector (float32).
 
-    ``layout`` is a :class:`HistoryLayout` over the environment's ``channel_names`` or an
-    int ``L`` (every channel with history ``L``).  ``info["raw_obs"]`` carries the current
-    raw observation (for the replay buffer, which stores raw channels).
+    ``layout`` is a :class:`HistoryLayout` over the environment's channels
+    (:func:`channel_names_of`) or an int ``L`` (every channel with history ``L``).  The
+    one online history rule: training, evaluation and the replay buffer's histories all
+    agree with it.  ``info["raw_obs"]`` carries the current raw observation (float32, for
+    the replay buffer, which stores raw channels).
     """
 
     def __init__(self, env: gym.Env, layout: HistoryLayout | int) -> None:
         super().__init__(env)
-        names = tuple(env.unwrapped.channel_names)
+        names = channel_names_of(env)
         if not isinstance(layout, HistoryLayout):
             layout = HistoryLayout.uniform(names, int(layout))
         layout.check_fits(names)
@@ -56,8 +66,8 @@ class HistoryWrapper(gym.Wrapper):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         obs, info = self.env.reset(seed=seed, options=options)
-        self._history[:] = obs
-        info["raw_obs"] = np.asarray(obs, dtype=np.float32)
+        self._history[:] = np.asarray(obs).reshape(-1)
+        info["raw_obs"] = self._history[0].copy()
         return self._vector(), info
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -65,6 +75,6 @@ class HistoryWrapper(gym.Wrapper):
         if self._history.shape[0] > 1:
             # Shift delays by one (overlapping copy: numpy handles the memmove).
             self._history[1:] = self._history[:-1]
-        self._history[0] = obs
-        info["raw_obs"] = np.asarray(obs, dtype=np.float32)
+        self._history[0] = np.asarray(obs).reshape(-1)
+        info["raw_obs"] = self._history[0].copy()
         return self._vector(), reward, terminated, truncated, info

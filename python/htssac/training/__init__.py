@@ -1,16 +1,42 @@
-"""Training: configuration, the loop, checkpoints and trained-policy loading.
+"""Training: configuration, the loops, run folders and trained-policy loading.
 
 Public API::
 
     TrainConfig.from_toml(path).with_overrides({...})   # configuration
     train(config, out_dir, resume=False) -> dict         # one run (or its resumption)
     load_policy(run_dir, device="cpu") -> Policy         # deterministic policy of a run
+
+Modules, one concept each: :mod:`.config`, :mod:`.machine` (device, threads, allocator),
+:mod:`.environment`, :mod:`.factory` (layout and agent), :mod:`.run_folder` (file names,
+lock, status, resume point), :mod:`.checkpoint` (the checkpoint file), :mod:`.metrics`,
+:mod:`.epochs` (the epoch and checkpoint block both loops share), :mod:`.off_policy`
+and :mod:`.on_policy` (the loops), :mod:`.trainer` (``train``), :mod:`.policy`.
+The trainer and the policy load torch on first use, so ``TrainConfig`` and the run
+folder's names can be imported without it.
 """
 
 from __future__ import annotations
 
-from .config import ALGOS, TrainConfig
-from .loop import METRIC_COLUMNS, train
-from .policy import Policy, load_policy
+from typing import Any
+
+from htssac.choices import ALGOS
+
+from .config import TrainConfig
 
 __all__ = ["ALGOS", "METRIC_COLUMNS", "Policy", "TrainConfig", "load_policy", "train"]
+
+
+def __getattr__(name: str) -> Any:
+    if name == "train":
+        from .trainer import train
+
+        return train
+    if name in ("Policy", "load_policy"):
+        from . import policy
+
+        return getattr(policy, name)
+    if name == "METRIC_COLUMNS":
+        from .metrics import METRIC_COLUMNS
+
+        return METRIC_COLUMNS
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,14 +1,12 @@
-"""Atomic checkpoints, run status and RNG state capture.
+"""The checkpoint file (atomic torch save and load) and the RNG states it captures.
 
-Every file is written to a temporary name in the same folder, flushed, then moved into
+The file is written to a temporary name in the same folder, flushed, then moved into
 place with ``os.replace``: a kill at any moment leaves either the old or the new file,
-never half of one.  The replay buffer of a checkpoint is written *before* the model file
-that names its length, so ``latest.pt`` never points at a buffer it does not match.
+never half of one.  Where it lives and what is written before it: :mod:`.run_folder`.
 """
 
 from __future__ import annotations
 
-import json
 import os
 import pickle
 import random
@@ -17,24 +15,6 @@ from typing import Any
 
 import numpy as np
 import torch
-
-from ..fileio import atomic_write_bytes
-
-CHECKPOINT_DIR = "checkpoints"
-LATEST = "latest.pt"
-BUFFER = "buffer.npz"
-
-
-def atomic_write_json(path: str | os.PathLike[str], data: Any) -> None:
-    atomic_write_bytes(Path(path), json.dumps(data, indent=2).encode())
-
-
-def write_status(run_dir: Path, state: str, step: int, total_steps: int, **extra: Any) -> None:
-    """``status.json``: ``{"state": "running"|"finished"|"failed", "step", "total_steps"}``."""
-    atomic_write_json(
-        run_dir / "status.json",
-        {"state": state, "step": int(step), "total_steps": int(total_steps), **extra},
-    )
 
 
 def save_torch(path: Path, obj: Any) -> None:

@@ -20,8 +20,8 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
-ALGOS = ("sac", "td-sac", "hts-sac", "td3", "ddpg", "ppo")
-ENCODERS = ("flat", "grouped")
+from htssac.choices import ALGOS, ENCODERS, PRECISIONS, SAC_FAMILY
+
 LAIKAGO_ID = "htssac/Laikago-v0"
 
 
@@ -226,7 +226,7 @@ class TrainConfig:
                 f"utd must be positive and give at least one update per block of "
                 f"update_every={self.update_every} steps, got utd={self.utd}"
             )
-        if self.critic_layer_norm and self.algo not in ("sac", "td-sac", "hts-sac"):
+        if self.critic_layer_norm and self.algo not in SAC_FAMILY:
             raise ValueError(f"critic_layer_norm is a SAC option; algo is {self.algo!r}")
         if self.algo == "hts-sac" and not self.layout:
             raise ValueError("hts-sac needs a layout: pass --layout layout.json")
@@ -234,8 +234,8 @@ class TrainConfig:
             raise ValueError(f"layout file not found: {self.layout}")
         if self.device not in ("auto", "cpu", "cuda") and not self.device.startswith("cuda:"):
             raise ValueError(f"device must be auto, cpu or cuda[:N], got {self.device!r}")
-        if self.precision not in ("fp32", "bf16"):
-            raise ValueError(f"precision must be fp32 or bf16, got {self.precision!r}")
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
         if self.torch_threads < 0:
             raise ValueError("torch_threads must be >= 0")
         if self.seed < 0:

@@ -13,6 +13,7 @@ from htssac.layout import HistoryLayout
 
 from . import checkpoint as ck
 from .config import TrainConfig
+from .run_folder import CONFIG_FILE, LAYOUT_FILE, latest_checkpoint
 
 
 class Policy:
@@ -50,14 +51,14 @@ class Policy:
 
 def load_policy(run_dir: str | os.PathLike[str], device: str = "cpu") -> Policy:
     """The deterministic policy of the latest checkpoint of ``run_dir``."""
-    from .loop import build_agent
+    from .factory import build_agent
 
     run_dir = Path(run_dir)
-    if not (run_dir / "config.json").is_file():
-        raise FileNotFoundError(f"not a run folder (no config.json): {run_dir}")
-    config = TrainConfig.from_json(run_dir / "config.json")
-    state = ck.load_torch(run_dir / ck.CHECKPOINT_DIR / ck.LATEST, device)
-    layout = HistoryLayout.from_json(run_dir / "layout.json")
+    if not (run_dir / CONFIG_FILE).is_file():
+        raise FileNotFoundError(f"not a run folder (no {CONFIG_FILE}): {run_dir}")
+    config = TrainConfig.from_json(run_dir / CONFIG_FILE)
+    state = ck.load_torch(latest_checkpoint(run_dir), device)
+    layout = HistoryLayout.from_json(run_dir / LAYOUT_FILE)
     meta = state["meta"]
 
     class _Box:  # the action box, as build_agent reads it

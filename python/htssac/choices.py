@@ -1,0 +1,19 @@
+"""The small vocabularies that several layers name: algorithms, input networks, precisions.
+
+Torch-free, so that the configuration and the command line can check a value without
+importing the agents.
+"""
+
+from __future__ import annotations
+
+ALGOS: tuple[str, ...] = ("sac", "td-sac", "hts-sac", "td3", "ddpg", "ppo")
+"""Algorithms ``htssac train --algo`` knows; the first three are SAC with another layout."""
+
+SAC_FAMILY: tuple[str, ...] = ("sac", "td-sac", "hts-sac")
+"""The algorithms that train :class:`htssac.agents.SAC`."""
+
+ENCODERS: tuple[str, ...] = ("flat", "grouped")
+"""HTS-SAC input networks (:func:`htssac.agents.make_encoder`)."""
+
+PRECISIONS: tuple[str, ...] = ("fp32", "bf16")
+"""Precisions of the off-policy updates (``bf16``: autocast products)."""

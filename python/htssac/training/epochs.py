@@ -1,0 +1,182 @@
+"""What both training loops share, on the step counter: epochs and checkpoints.
+
+Every ``steps_per_epoch`` steps an epoch ends with one row in the metrics (wall time,
+steps/s, training return, the agent's statistics and the deterministic evaluation);
+every ``checkpoint_every`` steps (default: every epoch) the run is checkpointed.  The
+loops (:mod:`.off_policy`, :mod:`.on_policy`) only step, store and update.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from htssac.evaluation import rollout
+
+from . import checkpoint as ck
+from .config import TrainConfig
+from .environment import EVAL_SEED_OFFSET, env_rng_state, start_env
+from .metrics import MetricsLog, run_summary
+from .run_folder import finished_at, save_checkpoint, write_status
+
+EVAL_KEYS = ("eval_return", "eval_speed", "eval_steps", "fell_rate")
+
+
+def evaluate_epoch(
+    act: Callable[[np.ndarray], Any], env: gym.Env | None, config: TrainConfig
+) -> dict:
+    """Deterministic-policy runs of ``eval_steps`` on ``env`` (history-wrapped): mean return,
+    forward speed (m/s, over the full planned run, :func:`htssac.evaluation.rollout`),
+    steps survived and fall rate."""
+    if env is None or config.eval_episodes == 0 or config.eval_steps == 0:
+        return dict.fromkeys(EVAL_KEYS, float("nan"))
+    runs = [rollout(env, act, config.eval_steps, config.terrain).metrics()]
+    runs += [rollout(env, act, config.eval_steps, config.terrain).metrics()
+             for _ in range(config.eval_episodes - 1)]  # fmt: skip
+    return {
+        "eval_return": float(np.mean([r["return"] for r in runs])),
+        "eval_speed": float(np.mean([r["speed"] for r in runs])),
+        "eval_steps": float(np.mean([r["steps_survived"] for r in runs])),
+        "fell_rate": float(np.mean([r["fell"] for r in runs])),
+    }
+
+
+def finished_summary(state: dict, config: TrainConfig, out_dir: Path) -> dict | None:
+    """The summary of a loaded checkpoint that has nothing left to do, else ``None``."""
+    if not finished_at(state, config, out_dir):
+        return None
+    step, wall = int(state["step"]), float(state["wall_time_s"])
+    return run_summary(config, out_dir, step, wall, state["metrics"])
+
+
+class Epochs:
+    """The epoch and checkpoint bookkeeping of one run (fresh, or from a checkpoint).
+
+    ``begin`` (the trainer's) writes the run's files; it is called here, after the
+    checkpoint has loaded, so that a refused resume writes nothing.
+    """
+
+    def __init__(
+        self,
+        config: TrainConfig,
+        out_dir: Path,
+        agent: Any,
+        eval_env: gym.Env | None,
+        meta: dict[str, Any],
+        state: dict[str, Any] | None,
+        begin: Callable[[], None],
+    ) -> None:
+        self.config, self.out_dir, self.agent = config, out_dir, agent
+        self.eval_env, self.meta = eval_env, meta
+        if state is None:
+            self.step, self.epoch, self.wall0, rows = 0, 0, 0.0, []
+            self.recent: deque[float] = deque(maxlen=20)
+        else:
+            self.step, self.epoch = int(state["step"]), int(state["epoch"])
+            self.wall0, rows = float(state["wall_time_s"]), state["metrics"]
+            self.recent = deque(state["recent_returns"], maxlen=20)
+        begin()
+        if eval_env is not None:
+            rng = state.get("eval_env_rng") if state else None
+            start_env(eval_env, config.seed + EVAL_SEED_OFFSET, rng)
+        # the epoch logged at the checkpoint's step is kept; what came after it is rolled back
+        self.metrics = MetricsLog(out_dir, rows, purge_step=self.step + 1 if state else None)
+        write_status(out_dir, "running", self.step, config.steps)
+        self.every = config.checkpoint_every or config.steps_per_epoch
+        self.next_epoch = self._next(config.steps_per_epoch)
+        self.next_checkpoint = self._next(self.every)
+        self.epoch_returns: list[float] = []
+        self.t_start = time.perf_counter()
+        self.t_epoch, self.step_epoch = self.t_start, self.step
+        self.bar = _progress(config, self.step)
+
+    def _next(self, period: int) -> int:
+        return (self.step // period + 1) * period
+
+    def wall_time(self) -> float:
+        """Training wall time of the run so far, earlier sessions included."""
+        return self.wall0 + time.perf_counter() - self.t_start
+
+    def episode_end(self, episode_return: float) -> None:
+        self.recent.append(float(episode_return))
+        self.epoch_returns.append(float(episode_return))
+
+    def after(
+        self, step: int, stats: Callable[[], dict], state: Callable[[], dict], buffer=None
+    ) -> None:
+        """Call after the loop has reached ``step``: the progress bar, and the epoch row
+        (``stats()``: the agent's statistics since the last epoch) and the checkpoint
+        (``state()``: the loop's own entries) where they are due."""
+        self.step = step
+        total = self.config.steps
+        if self.bar is not None and (step - self.bar.n >= 200 or step >= total):
+            # tqdm shows steps/s itself; the postfix adds the recent episode return
+            self.bar.set_postfix_str(
+                f"return {np.mean(self.recent):.1f}" if self.recent else "", False
+            )
+            self.bar.update(step - self.bar.n)
+        if step >= self.next_epoch or step >= total:
+            self.next_epoch = self._next(self.config.steps_per_epoch)
+            self._end_epoch(stats())
+        if step >= self.next_checkpoint or step >= total:
+            self.next_checkpoint = self._next(self.every)
+            common = {
+                "algo": self.config.algo,
+                "step": step,
+                "epoch": self.epoch,
+                "wall_time_s": self.wall_time(),
+                "agent": self.agent.state_dict(),
+                "rng": ck.rng_state(),
+                "eval_env_rng": env_rng_state(self.eval_env) if self.eval_env else None,
+                "metrics": self.metrics.rows,
+                "recent_returns": list(self.recent),
+                "meta": self.meta,
+            }
+            save_checkpoint(self.out_dir, {**common, **state()}, buffer)
+            write_status(self.out_dir, "running", step, total)
+
+    def _end_epoch(self, stats: dict) -> None:
+        self.epoch += 1
+        now = time.perf_counter()
+        row = {
+            "epoch": self.epoch,
+            "step": self.step,
+            "wall_time_s": self.wall0 + now - self.t_start,
+            "steps_per_s": (self.step - self.step_epoch) / max(now - self.t_epoch, 1e-9),
+            "train_return": float(np.mean(self.epoch_returns or self.recent or [np.nan])),
+            **stats,
+        }
+        act = lambda v: self.agent.act(v, deterministic=True)  # noqa: E731
+        row.update(evaluate_epoch(act, self.eval_env, self.config))
+        self.metrics.log(row)
+        self.epoch_returns = []
+        self.t_epoch, self.step_epoch = time.perf_counter(), self.step
+
+    def finish(self) -> dict:
+        """Mark the run finished; its summary."""
+        write_status(self.out_dir, "finished", self.step, self.config.steps)
+        return run_summary(
+            self.config, self.out_dir, self.step, self.wall_time(), self.metrics.rows
+        )
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.update(self.step - self.bar.n)
+            self.bar.close()
+        self.metrics.close()
+
+
+def _progress(config: TrainConfig, initial: int):
+    if not config.progress:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(
+        total=config.steps, initial=initial, unit="step", dynamic_ncols=True, smoothing=0.05
+    )

@@ -1,0 +1,58 @@
+"""The machine a run trains on: torch device, thread count and the allocator setting."""
+
+from __future__ import annotations
+
+import ctypes
+import platform
+
+import torch
+
+from .config import TrainConfig
+
+
+def resolve_device(config: TrainConfig) -> torch.device:
+    """``config.device`` as a torch device (``auto``: CUDA when present)."""
+    if config.device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if config.device.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError("device 'cuda' requested but CUDA is not available")
+    return torch.device(config.device)
+
+
+def set_threads(config: TrainConfig) -> None:
+    """One intra-op thread unless ``torch_threads`` asks for more.
+
+    On this project's 2-core machine a second thread made a Laikago SAC update 1.4x faster
+    while nothing else ran (4.96 vs 6.98 ms), but 1.4x slower with one other busy process
+    (10.3 vs 7.2 ms), and ~10x slower when both cores were busy (135 vs 14 ms), because
+    OpenMP's threads wait for each other.
+    """
+    torch.set_num_threads(config.torch_threads or 1)
+
+
+_MALLOC_TUNED = False
+
+
+def keep_freed_memory() -> bool:
+    """Stop glibc from handing freed heap memory back to the kernel (once per process).
+
+    Every update allocates and frees a few MB of tensors.  With glibc's default, dynamic
+    thresholds the top of the heap is trimmed whenever enough of it is free, and the
+    next update faults the same pages in again: 0 to 190 page faults per SAC update
+    measured, and 3% slower updates on average over four paired training runs (5.71 vs
+    5.54 ms).  Blocks up to 32 MiB (glibc's own dynamic maximum) now come from the heap,
+    and up to 128 MiB of free heap is kept for reuse.  Process-wide and permanent (glibc
+    cannot go back to its dynamic thresholds); a no-op where the C library is not glibc.
+    Returns whether the settings are in effect.
+    """
+    global _MALLOC_TUNED
+    if not _MALLOC_TUNED and platform.libc_ver()[0] == "glibc":
+        try:
+            mallopt = ctypes.CDLL("libc.so.6").mallopt
+        except (OSError, AttributeError):
+            return False
+        m_trim_threshold, m_mmap_threshold = -1, -3  # <malloc.h>
+        _MALLOC_TUNED = bool(mallopt(m_mmap_threshold, 32 << 20)) and bool(
+            mallopt(m_trim_threshold, 128 << 20)
+        )
+    return _MALLOC_TUNED

@@ -1,0 +1,189 @@
+"""A run folder: its file names, the lock, the status file, and where a resume starts.
+
+::
+
+    RUN/config.json    the TrainConfig            RUN/layout.json   the history layout
+    RUN/metrics.csv    one row per epoch          RUN/tensorboard/  the same, for TensorBoard
+    RUN/status.json    running|finished|failed    RUN/replay.npz    the buffer, at the end
+    RUN/checkpoints/latest.pt (+ buffer-<step>.npz) the last checkpoint
+    RUN/eval/          htssac evaluate's output   RUN/.lock         held while training
+
+Torch-free (the checkpoint file itself is :mod:`.checkpoint`'s), so reports and sweeps
+can read run folders without importing the trainer.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+from htssac.fileio import atomic_write_json
+
+from .config import TrainConfig
+
+CONFIG_FILE = "config.json"
+LAYOUT_FILE = "layout.json"
+METRICS_FILE = "metrics.csv"
+STATUS_FILE = "status.json"
+REPLAY_FILE = "replay.npz"
+TENSORBOARD_DIR = "tensorboard"
+CHECKPOINT_DIR = "checkpoints"
+LATEST = "latest.pt"
+EVAL_DIR = "eval"
+LOCK_FILE = ".lock"
+
+FIXED_ON_RESUME = (
+    "algo", "env_id", "terrain", "env_options", "encoder", "hidden_sizes", "history", "seed",
+    "critic_layer_norm",
+)  # fmt: skip
+"""What a resumed run must keep: its environment (and world seed) and its networks."""
+
+
+def latest_checkpoint(run_dir: Path) -> Path:
+    return Path(run_dir) / CHECKPOINT_DIR / LATEST
+
+
+def is_run_folder(path: Path) -> bool:
+    """Whether ``path`` holds a training run (a checkpoint folder or a status file)."""
+    path = Path(path)
+    return (path / CHECKPOINT_DIR).is_dir() or (path / STATUS_FILE).is_file()
+
+
+# ----- status ---------------------------------------------------------------------------------
+def write_status(run_dir: Path, state: str, step: int, total_steps: int, **extra: Any) -> None:
+    """``status.json``: ``{"state": "running"|"finished"|"failed"|"interrupted", "step",
+    "total_steps", ...}``."""
+    atomic_write_json(
+        Path(run_dir) / STATUS_FILE,
+        {"state": state, "step": int(step), "total_steps": int(total_steps), **extra},
+    )
+
+
+def read_status(run_dir: Path) -> dict[str, Any]:
+    """The run's status, ``{}`` when it is missing or unreadable."""
+    try:
+        status = json.loads((Path(run_dir) / STATUS_FILE).read_text())
+    except (OSError, ValueError):
+        return {}
+    return status if isinstance(status, dict) else {}
+
+
+def last_step(run_dir: Path) -> int:
+    """The step of the last status written (0 when there is none)."""
+    try:
+        return int(read_status(run_dir)["step"])
+    except (KeyError, TypeError, ValueError):
+        return 0
+
+
+# ----- lock -----------------------------------------------------------------------------------
+class RunFolderLock:
+    """An exclusive lock on ``RUN/.lock``, so that two processes never write one run.
+
+    ``flock`` locks belong to the open file and the kernel drops them when the process
+    ends, a kill included, so a killed run never leaves a stale lock behind.  Taken at
+    once when the folder exists, else by :meth:`acquire` after it is created; a no-op
+    where ``fcntl`` is missing (Windows).
+    """
+
+    def __init__(self, run_dir: Path) -> None:
+        self.run_dir, self.fd = Path(run_dir), None
+        if self.run_dir.is_dir():
+            self.acquire()
+
+    def acquire(self) -> None:
+        if self.fd is not None:
+            return
+        try:
+            import fcntl
+        except ImportError:
+            return
+        fd = os.open(self.run_dir / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            raise ValueError(f"{self.run_dir} is in use by another training process") from None
+        self.fd = fd
+
+    def release(self) -> None:
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
+
+
+# ----- starting and resuming ------------------------------------------------------------------
+def check_run_folder(out_dir: Path) -> None:
+    """The run folder must be (or become, under an existing folder) a directory."""
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ValueError(f"run folder {out_dir} exists and is not a folder")
+    parent = out_dir.absolute().parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ValueError(f"cannot create run folder {out_dir}: {parent} is a file")
+
+
+def prepare_run(config: TrainConfig, out_dir: Path, resume: bool) -> TrainConfig:
+    """Validate everything (config, layout, run folder) before any training starts."""
+    out_dir = Path(out_dir)
+    latest = latest_checkpoint(out_dir)
+    check_run_folder(out_dir)
+    if resume:
+        if not (out_dir / CONFIG_FILE).is_file():
+            raise FileNotFoundError(f"no run to resume in {out_dir} ({CONFIG_FILE} missing)")
+        if not latest.is_file():
+            raise FileNotFoundError(
+                f"no checkpoint to resume in {out_dir}; train it afresh with --out"
+            )
+        saved = TrainConfig.from_json(out_dir / CONFIG_FILE)
+        changed = [k for k in FIXED_ON_RESUME if getattr(saved, k) != getattr(config, k)]
+        if changed:
+            raise ValueError(
+                f"cannot change {changed} of the run in {out_dir} on resume "
+                "(train a new run with --out instead)"
+            )
+        # the run keeps its own copy of the layout, whatever happened to the original
+        if config.layout and (out_dir / LAYOUT_FILE).is_file():
+            config = config.with_overrides({"layout": str((out_dir / LAYOUT_FILE).resolve())})
+    elif latest.exists():
+        raise FileExistsError(f"{out_dir} already holds a run; use --resume to continue it")
+    config.validate()
+    if config.layout:
+        config = config.with_overrides({"layout": str(Path(config.layout).resolve())})
+    return config
+
+
+def finished_at(state: dict, config: TrainConfig, out_dir: Path) -> bool:
+    """Check a loaded checkpoint against ``total_steps``: ``True`` when the run has
+    nothing left to do (its status is then made "finished"), ``False`` to continue."""
+    step, total = int(state["step"]), config.steps
+    if step > total:
+        raise ValueError(
+            f"the run in {out_dir} is already at step {step}, beyond total_steps={total}"
+        )
+    if step < total:
+        return False
+    print(f"{out_dir}: already finished at step {step}; nothing to do", file=sys.stderr)
+    if read_status(out_dir).get("state") != "finished":  # killed just before saying so
+        write_status(out_dir, "finished", step, total)
+    return True
+
+
+def save_checkpoint(run_dir: Path, state: dict, buffer: Any = None) -> None:
+    """Buffer first (under a step-stamped name), then ``latest.pt`` naming it."""
+    from .checkpoint import save_torch
+
+    cdir = Path(run_dir) / CHECKPOINT_DIR
+    old = sorted(cdir.glob("buffer-*.npz"))
+    if buffer is not None:
+        name = f"buffer-{state['step']:012d}.npz"
+        buffer.save(cdir / name)
+        state["buffer_file"] = name
+    save_torch(cdir / LATEST, state)
+    for p in old:  # only now is the previous buffer no longer referenced
+        if p.name != state.get("buffer_file"):
+            p.unlink(missing_ok=True)
