@@ -34,6 +34,7 @@ import numpy as np
 
 from .fileio import atomic_write_bytes, atomic_write_csv, atomic_write_json, atomic_write_text
 from .report import atomic_savefig, markdown_table, pyplot, tidy_markdown
+from .training.run_folder import EVAL_DIR
 
 TERRAINS: tuple[str, ...] = ("flat", "slope", "stairs", "rough")
 ENV_ID = "htssac/Laikago-v0"
@@ -657,7 +658,7 @@ def evaluate_run(
         meta["layout_width"] = int(layout.width)
     return evaluate_policy(
         policy,
-        out_dir or run / "eval",
+        out_dir or run / EVAL_DIR,
         terrains=terrains,
         steps=steps,
         episodes=episodes,

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from . import _knnmi
+from . import _knnmi, checks
 from .fileio import atomic_write_text, read_json_source
 
 __all__ = [
@@ -99,18 +99,10 @@ _INT_MAX = 2**63 - 1  # what every integer argument of the extension holds (usiz
 
 
 def _check_int(name: str, value: Any, minimum: int, maximum: int = _INT_MAX) -> int:
-    """``value`` as a Python int in ``[minimum, maximum]``, else a ValueError naming it.
-
-    Only integers (Python or NumPy, not bool) are accepted: ``int(1.5)`` would silently
-    truncate, and a value beyond 64 bits would surface as the extension's OverflowError.
-    """
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-        raise ValueError(f"{name} must be an integer, got {value!r}")
-    if not minimum <= int(value) <= maximum:
-        if int(value) < minimum:
-            raise ValueError(f"{name} must be at least {minimum}, got {value}")
-        raise ValueError(f"{name} must be at most {maximum}, got {value}")
-    return int(value)
+    """:func:`htssac.checks.integer` within what the extension's integers hold: ``int(1.5)``
+    would silently truncate, and a value beyond 64 bits would surface as the extension's
+    OverflowError."""
+    return checks.integer(name, value, minimum, maximum)
 
 
 def _check_k(k: int) -> int:

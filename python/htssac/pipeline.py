@@ -30,6 +30,13 @@ from typing import Any
 
 from .fileio import atomic_write_json, atomic_write_text
 from .report import compare_runs, markdown_table
+from .training.run_folder import (
+    CONFIG_FILE,
+    LAYOUT_FILE,
+    REPLAY_FILE,
+    latest_checkpoint,
+    read_state,
+)
 
 STAGES = ("collect", "select", "train", "evaluate", "report")
 
@@ -141,13 +148,6 @@ def _mark(run_dir: Path, stage: str, wall: float, **info: Any) -> None:
     )
 
 
-def _read_status(run: Path) -> str | None:
-    try:
-        return str(json.loads((run / "status.json").read_text()).get("state"))
-    except (OSError, ValueError, AttributeError):
-        return None
-
-
 def train_or_resume(
     config: Any, run: Path, train_fn: Callable[..., Any], log: Callable[[str], None] | None = None
 ) -> str:
@@ -156,11 +156,11 @@ def train_or_resume(
     Returns ``"skipped"``, ``"resumed"`` or ``"trained"``.  A folder with a config but no
     checkpoint yet (killed before the first save) is cleared and trained afresh.
     """
-    state = _read_status(run)
+    state = read_state(run)
     if state == "finished":
         return "skipped"
-    has_ckpt = (run / "checkpoints" / "latest.pt").is_file()
-    if run.exists() and (run / "config.json").is_file() and has_ckpt:
+    has_ckpt = latest_checkpoint(run).is_file()
+    if run.exists() and (run / CONFIG_FILE).is_file() and has_ckpt:
         if log:
             log(f"  resuming {run.name} from its last checkpoint (state {state})")
         train_fn(config, run, resume=True)
@@ -302,7 +302,7 @@ def run_pipeline(
             save_replay=True,
         )
         how = train_or_resume(cfg, collect, train_fn, say)
-        if not (collect / "replay.npz").is_file():
+        if not (collect / REPLAY_FILE).is_file():
             raise FileNotFoundError(f"buffer collection wrote no {collect / 'replay.npz'}")
         _mark(run, "collect", time.perf_counter() - t0, how=how)
         say(
@@ -314,7 +314,7 @@ def run_pipeline(
     if stage("select", 2):
         t0 = time.perf_counter()
         summary = run_selection(
-            collect / "replay.npz",
+            collect / REPLAY_FILE,
             sel_dir,
             thresholds=settings.thresholds,
             grid=settings.grid,
@@ -377,7 +377,7 @@ def run_pipeline(
             sum(json.loads((sel_dir / "selection.json").read_text())["history_lengths"].values())
         ),
         "layout_width": layout.width,
-        "run_layout_width": HistoryLayout.from_json(runs["hts-sac"] / "layout.json").width,
+        "run_layout_width": HistoryLayout.from_json(runs["hts-sac"] / LAYOUT_FILE).width,
         "policy_layout_width": int(hts_policy.layout.width),
         "network_input_width": network_input_width(hts_policy),
     }

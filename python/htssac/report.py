@@ -28,7 +28,9 @@ from typing import Any
 
 import numpy as np
 
+from .checks import integer
 from .fileio import atomic_write_bytes, atomic_write_csv, atomic_write_json, atomic_write_text
+from .training.run_folder import CONFIG_FILE, EVAL_DIR, METRICS_FILE, STATUS_FILE
 
 # --------------------------------------------------------------------------------------
 # atomic writers
@@ -194,17 +196,7 @@ def _read_json(path: Path) -> dict[str, Any]:
 
 def _whole(value: Any, what: str, path: Path) -> int | None:
     """``value`` as an int (``None`` stays ``None``), or a ValueError naming ``path``."""
-    if value is None:
-        return None
-    if isinstance(value, bool) or not isinstance(value, (int, float, str)):
-        raise ValueError(f"{path}: {what} must be a whole number, got {value!r}")
-    try:
-        number = float(value)
-    except ValueError:
-        raise ValueError(f"{path}: {what} must be a whole number, got {value!r}") from None
-    if not number.is_integer():
-        raise ValueError(f"{path}: {what} must be a whole number, got {value!r}")
-    return int(number)
+    return None if value is None else integer(f"{path}: {what}", value, noun="a whole number")
 
 
 def read_run(path: str | os.PathLike[str]) -> RunInfo:
@@ -212,11 +204,11 @@ def read_run(path: str | os.PathLike[str]) -> RunInfo:
     path = Path(path)
     if not path.is_dir():
         raise FileNotFoundError(f"run folder not found: {path}")
-    config = _read_json(path / "config.json")
-    status = _read_json(path / "status.json")
-    if not config and not (path / "metrics.csv").is_file():
+    config = _read_json(path / CONFIG_FILE)
+    status = _read_json(path / STATUS_FILE)
+    if not config and not (path / METRICS_FILE).is_file():
         raise ValueError(f"{path} is not a run folder (no config.json or metrics.csv)")
-    config_file, status_file = path / "config.json", path / "status.json"
+    config_file, status_file = path / CONFIG_FILE, path / STATUS_FILE
     total, total_file = status.get("total_steps"), status_file
     if total is None:
         total, total_file = config.get("total_steps"), config_file
@@ -229,8 +221,8 @@ def read_run(path: str | os.PathLike[str]) -> RunInfo:
         state=str(status.get("state", "unknown")),
         step=_whole(status.get("step"), "step", status_file),
         total_steps=_whole(total, "total_steps", total_file),
-        metrics=read_csv(path / "metrics.csv"),
-        eval_rows=read_csv(path / "eval" / "summary.csv"),
+        metrics=read_csv(path / METRICS_FILE),
+        eval_rows=read_csv(path / EVAL_DIR / "summary.csv"),
         error=status.get("error"),
     )
 

@@ -31,9 +31,11 @@ from typing import Any
 
 import numpy as np
 
+from . import checks
 from .fileio import atomic_write_csv, atomic_write_json, atomic_write_text, require_npz
 from .layout import HistoryLayout
 from .report import atomic_savefig, markdown_table, pyplot, tidy_markdown
+from .training.run_folder import is_run_folder
 
 THRESHOLD_KEYS = ("theta_a", "theta_b", "theta_c", "theta_d")
 
@@ -297,27 +299,21 @@ def check_selection_args(
     stage); returns the grid as :func:`threshold_grid` takes it, or ``"default"``/``None``.
     """
 
-    def whole(name: str, value: Any, minimum: int) -> None:
-        if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-            raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-
-    whole("max_delay", max_delay, 0)
-    whole("seed", seed, 0)
+    checks.integer("max_delay", max_delay, 0)
+    checks.integer("seed", seed, 0)
     if permutations is not None:
-        whole("permutations", permutations, 1)
+        checks.integer("permutations", permutations, 1)
     if isinstance(thresholds, str):
         if thresholds != "auto":
             raise ValueError(f"thresholds must be a dict, None or 'auto', got {thresholds!r}")
-        if not (isinstance(alpha, (int, float)) and 0.0 < float(alpha) < 1.0):
-            raise ValueError(f"alpha must be in (0, 1), got {alpha!r}")
+        checks.in_range("alpha", alpha, 0.0, 1.0, low_open=True, high_open=True)
     elif thresholds is not None:
         if not isinstance(thresholds, Mapping):
             raise ValueError(f"thresholds must be a dict, None or 'auto', got {thresholds!r}")
         for key, v in thresholds.items():
             if key not in THRESHOLD_KEYS:
                 raise ValueError(f"unknown threshold {key!r}; valid: {list(THRESHOLD_KEYS)}")
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ValueError(f"threshold {key} must be a finite number, got {v!r}")
+            checks.finite(f"threshold {key}", v)
     if grid is None or grid == "default":
         return grid
     if isinstance(grid, str):
@@ -606,7 +602,7 @@ def run_selection(
     """
     out = Path(out_dir)
     grid_spec = check_selection_args(thresholds, grid, max_delay, alpha, permutations, seed)
-    if (out / "checkpoints").is_dir() or (out / "status.json").is_file():
+    if is_run_folder(out):
         # its layout.json is the run's own: overwriting it would break the run
         raise ValueError(f"{out} is a training run folder; write the selection elsewhere")
     data = buffer if isinstance(buffer, ReplayData) else load_replay(buffer, max_samples)

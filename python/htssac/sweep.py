@@ -17,7 +17,6 @@ False)``); ``address`` joins an existing cluster instead (``"auto"`` or
 
 from __future__ import annotations
 
-import json
 import os
 import time
 import traceback
@@ -28,6 +27,7 @@ from typing import Any
 
 from .fileio import atomic_write_json, atomic_write_text
 from .report import markdown_table
+from .training.run_folder import EVAL_DIR, STATUS_FILE, read_state, read_status
 
 
 @dataclass(frozen=True)
@@ -132,27 +132,14 @@ def plan_runs(
     return specs
 
 
-def read_state(run_dir: str | os.PathLike[str]) -> str | None:
-    """``state`` of a run's ``status.json`` (None when there is none)."""
-    try:
-        return str(json.loads((Path(run_dir) / "status.json").read_text()).get("state"))
-    except (OSError, ValueError, AttributeError):
-        return None
-
-
 def mark_failed(run_dir: str | os.PathLike[str], error: str, trace: str | None = None) -> None:
     """Record a failed run: ``status.json`` (state failed + error) and ``error.txt``."""
     run = Path(run_dir)
     run.mkdir(parents=True, exist_ok=True)
-    try:
-        status = json.loads((run / "status.json").read_text())
-        if not isinstance(status, dict):
-            status = {}
-    except (OSError, ValueError):
-        status = {}
+    status = read_status(run)
     status.update(state="failed", error=error[:2000])
     status.setdefault("step", 0)
-    atomic_write_json(run / "status.json", status)
+    atomic_write_json(run / STATUS_FILE, status)
     atomic_write_text(run / "error.txt", (trace or error) + "\n")
 
 
@@ -188,7 +175,7 @@ def execute_run(
     if (run / "error.txt").is_file():
         (run / "error.txt").unlink()
     result: dict[str, Any] = {"outcome": how}
-    if evaluate and not (run / "eval" / "summary.csv").is_file():
+    if evaluate and not (run / EVAL_DIR / "summary.csv").is_file():
         from .evaluation import evaluate_run
 
         try:
@@ -252,7 +239,7 @@ def run_sweep(
     results: dict[str, dict[str, Any]] = {}
     todo: list[RunSpec] = []
     for spec in specs:
-        evaluated = (out / spec.name / "eval" / "summary.csv").is_file()
+        evaluated = (out / spec.name / EVAL_DIR / "summary.csv").is_file()
         if read_state(out / spec.name) == "finished" and (evaluated or not evaluate):
             results[spec.name] = {"outcome": "skipped", "wall_time_s": 0.0}
         else:

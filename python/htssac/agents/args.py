@@ -8,13 +8,12 @@ in the first update.
 
 from __future__ import annotations
 
-import math
-import numbers
 from collections.abc import Sequence
 
 import numpy as np
 import torch
 
+from htssac.checks import in_range, is_integer, positive_float, positive_int
 from htssac.layout import HistoryLayout
 
 
@@ -54,7 +53,7 @@ def hidden_size_tuple(hidden_sizes: Sequence[int]) -> tuple[int, ...]:
         raise ValueError(
             f"hidden_sizes must be a sequence of sizes, got {hidden_sizes!r}"
         ) from None
-    if not sizes or not all(_is_int(h) and h > 0 for h in sizes):
+    if not sizes or not all(is_integer(h) and h > 0 for h in sizes):
         raise ValueError(f"hidden_sizes must be one or more positive integers, got {sizes!r}")
     return tuple(int(h) for h in sizes)
 
@@ -64,51 +63,6 @@ def torch_device(device: str | torch.device) -> torch.device:
         return torch.device(device)
     except (RuntimeError, TypeError, ValueError):
         raise ValueError(f"unknown device {device!r}; expected e.g. 'cpu' or 'cuda:0'") from None
-
-
-def positive_int(name: str, value: object) -> int:
-    if not _is_int(value) or value < 1:  # type: ignore[operator]
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)  # type: ignore[arg-type]
-
-
-def positive_float(name: str, value: object) -> float:
-    v = finite(name, value)
-    if v <= 0:
-        raise ValueError(f"{name} must be positive, got {value!r}")
-    return v
-
-
-def non_negative_float(name: str, value: object) -> float:
-    v = finite(name, value)
-    if v < 0:
-        raise ValueError(f"{name} must be >= 0, got {value!r}")
-    return v
-
-
-def in_range(
-    name: str, value: object, low: float, high: float, low_open=False, high_open=False
-) -> float:
-    """``value`` as a float inside ``[low, high]`` (ends excluded where ``*_open``)."""
-    v = finite(name, value)
-    if v < low or v > high or (low_open and v == low) or (high_open and v == high):
-        lo, hi = "(" if low_open else "[", ")" if high_open else "]"
-        raise ValueError(f"{name} must be in {lo}{low:g}, {high:g}{hi}, got {value!r}")
-    return v
-
-
-def finite(name: str, value: object) -> float:
-    """``value`` as a finite float (not a bool), or a ValueError naming ``name``."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{name} must be a number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return v
-
-
-def _is_int(value: object) -> bool:
-    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
 
 
 def check_obs(obs: object, width: int) -> None:

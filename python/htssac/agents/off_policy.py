@@ -77,8 +77,9 @@ class OffPolicyAgent:
 
     @torch.no_grad()
     def polyak_update(self) -> None:
-        for target, source in self._targets:
-            torch._foreach_lerp_(target, source, 1.0 - self.polyak)
+        for targets, sources in self._targets:
+            for target, source in zip(targets, sources, strict=True):
+                target.lerp_(source, 1.0 - self.polyak)
 
     @torch.inference_mode()
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:

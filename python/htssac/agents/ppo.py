@@ -17,16 +17,10 @@ from typing import Any
 import numpy as np
 import torch
 
+from htssac.checks import in_range, non_negative_float, positive_float, positive_int
 from htssac.layout import HistoryLayout
 
-from .args import (
-    check_common,
-    check_obs,
-    in_range,
-    non_negative_float,
-    positive_float,
-    positive_int,
-)
+from .args import check_common, check_obs
 from .networks import GaussianActorCritic
 
 

@@ -6,7 +6,7 @@ One linear :meth:`SAC._update`, every equation once (CleanRL style), with autogr
 * critic  ``Σ_i mean (Q_i(s, a) − y)²`` over the fused twin critics
 * actor   ``mean (α log π(ã|s) − min_i Q_i(s, ã))``, ``ã ~ π(s)`` reparameterised
 * alpha   ``−mean (log α (log π(ã|s) + H̄))`` with target entropy ``H̄ = −dim(A)``
-* Polyak  ``θ' ← ρ θ' + (1 − ρ) θ`` as one foreach lerp.
+* Polyak  ``θ' ← ρ θ' + (1 − ρ) θ`` on every target parameter (``lerp_``).
 """
 
 from __future__ import annotations
@@ -19,9 +19,10 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
+from htssac.checks import finite, in_range, positive_float
 from htssac.layout import HistoryLayout
 
-from .args import check_common, finite, in_range, positive_float
+from .args import check_common
 from .buffer import Batch
 from .networks import EnsembleCritic, SquashedGaussianActor
 from .off_policy import OffPolicyAgent

@@ -13,9 +13,10 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
+from htssac.checks import in_range, non_negative_float, positive_int
 from htssac.layout import HistoryLayout
 
-from .args import check_common, in_range, non_negative_float, positive_int
+from .args import check_common
 from .buffer import Batch
 from .networks import DeterministicActor, EnsembleCritic
 from .off_policy import OffPolicyAgent

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from htssac.training.run_folder import CONFIG_FILE, METRICS_FILE
+
 HELP = "compare runs: reward curves (80%% bands), speed per terrain, yaw MSE, final rewards"
 DESCRIPTION = (
     "Read run folders (config.json, metrics.csv, status.json, eval/summary.csv) and write "
@@ -29,10 +31,10 @@ def expand_run_dirs(paths: list[str]) -> list[Path]:
             continue
         if not p.is_dir():
             raise FileNotFoundError(f"run folder not found: {p}")
-        if (p / "config.json").is_file() or (p / "metrics.csv").is_file():
+        if (p / CONFIG_FILE).is_file() or (p / METRICS_FILE).is_file():
             out.append(p)
             continue
-        inner = sorted(q for q in p.iterdir() if q.is_dir() and (q / "config.json").is_file())
+        inner = sorted(q for q in p.iterdir() if q.is_dir() and (q / CONFIG_FILE).is_file())
         if not inner:
             raise ValueError(f"{p} is neither a run folder nor a folder of runs")
         out.extend(inner)

@@ -8,6 +8,7 @@ import math
 from pathlib import Path
 
 from htssac.choices import ALGOS
+from htssac.training.run_folder import CONFIG_FILE
 
 HELP = "train an agent (sac, td-sac, hts-sac, td3, ddpg, ppo) or resume a run"
 DESCRIPTION = (
@@ -103,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
                     f"--{flag} cannot be combined with --resume: a resumed run keeps its "
                     "folder and its config.json (change settings with --set)"
                 )
-        if not (run_dir / "config.json").is_file():
+        if not (run_dir / CONFIG_FILE).is_file():
             raise FileNotFoundError(f"no run to resume in {run_dir} (config.json missing)")
         # the run keeps its own layout.json; train() refuses the other settings a run
         # cannot change (environment, networks, seed) by comparing with config.json
@@ -111,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError("cannot change ['layout'] of an existing run on resume")
         # --no-progress holds for this invocation only, not for every later resume
         overrides.setdefault("progress", True)
-        config = TrainConfig.from_json(run_dir / "config.json").with_overrides(overrides)
+        config = TrainConfig.from_json(run_dir / CONFIG_FILE).with_overrides(overrides)
         summary = train(config, run_dir, resume=True)
     else:
         out = getattr(args, "out", None)

@@ -57,6 +57,7 @@ from gymnasium import spaces
 from pybullet_utils import bullet_client
 
 from ..channels import CHANNEL_NAMES
+from ..checks import integer, number
 from .quiet import c_output_silenced
 from .robots import PHYSICS_DT, ROBOTS, MotorModel, RobotSpec
 from .terrain import TERRAIN_NAMES, TERRAINS, Terrain, make_terrain
@@ -94,26 +95,6 @@ MAX_TILT = 0.8
 
 SETTLE_STEPS = 300
 """Physics steps the robot holds the standing pose after spawning, before the saved state."""
-
-
-def _number(name: str, value: Any, lo: float | None = None, *, strict: bool = False) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    if lo is not None and (v < lo or (strict and v == lo)):
-        raise ValueError(f"{name} must be {'>' if strict else '>='} {lo}, got {value!r}")
-    return v
-
-
-def _whole(name: str, value: Any, lo: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer, float)):
-        raise ValueError(f"{name} must be a whole number >= {lo}, got {value!r}")
-    if value != int(value) or int(value) < lo:
-        raise ValueError(f"{name} must be a whole number >= {lo}, got {value!r}")
-    return int(value)
 
 
 class LaikagoEnv(gym.Env):
@@ -193,9 +174,9 @@ class LaikagoEnv(gym.Env):
 
         steps = None
         if physics_steps_per_control is not None:
-            steps = _whole("physics_steps_per_control", physics_steps_per_control, 1)
+            steps = integer("physics_steps_per_control", physics_steps_per_control, 1)
         if control_hz is not None:
-            hz = _number("control_hz", control_hz, 0.0, strict=True)
+            hz = number("control_hz", control_hz, 0.0, strict=True)
             n = 1.0 / (hz * PHYSICS_DT)
             if abs(n - round(n)) > 1e-6 or round(n) < 1:
                 raise ValueError(
@@ -211,21 +192,21 @@ class LaikagoEnv(gym.Env):
         # Video wrappers read render_fps: one frame per control step.
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.control_dt))}
 
-        latency = _number("actuator_latency", actuator_latency, 0.0)
+        latency = number("actuator_latency", actuator_latency, 0.0)
         self.actuator_latency = latency
         self.latency_steps = int(round(latency / PHYSICS_DT))
-        self.kp = _number("kp", kp, 0.0)
-        self.kd = _number("kd", kd, 0.0)
+        self.kp = number("kp", kp, 0.0)
+        self.kd = number("kd", kd, 0.0)
 
         if isinstance(sensor_noise, (bool, np.bool_)):
             self.noise_scale = 1.0 if sensor_noise else 0.0
         else:
-            self.noise_scale = _number("sensor_noise", sensor_noise, 0.0)
+            self.noise_scale = number("sensor_noise", sensor_noise, 0.0)
         std = dict(NOISE_STD)
         for key, value in (noise_std or {}).items():
             if key not in NOISE_STD:
                 raise ValueError(f"unknown noise_std key {key!r}; valid keys: {list(NOISE_STD)}")
-            std[key] = _number(f"noise_std[{key!r}]", value, 0.0)
+            std[key] = number(f"noise_std[{key!r}]", value, 0.0)
         self.noise_std = std
         if xy_channels not in XY_CHANNELS:
             raise ValueError(f"unknown xy_channels {xy_channels!r}; valid: {list(XY_CHANNELS)}")
@@ -239,22 +220,22 @@ class LaikagoEnv(gym.Env):
         if reward not in REWARDS:
             raise ValueError(f"unknown reward {reward!r}; valid rewards: {list(REWARDS)}")
         self.reward_type = reward
-        self.w_v = _number("w_v", w_v)
-        self.w_e = _number("w_e", w_e, 0.0)
-        self.alive_bonus = _number("alive_bonus", alive_bonus)
-        self.fall_penalty = _number("fall_penalty", fall_penalty, 0.0)
-        self.episode_steps = _whole("episode_steps", episode_steps, 1)
-        self.solver_iterations = _whole("solver_iterations", solver_iterations, 1)
+        self.w_v = number("w_v", w_v)
+        self.w_e = number("w_e", w_e, 0.0)
+        self.alive_bonus = number("alive_bonus", alive_bonus)
+        self.fall_penalty = number("fall_penalty", fall_penalty, 0.0)
+        self.episode_steps = integer("episode_steps", episode_steps, 1)
+        self.solver_iterations = integer("solver_iterations", solver_iterations, 1)
 
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"unknown render_mode {render_mode!r}; valid: {self.metadata['render_modes']}"
             )
         self.render_mode = render_mode
-        self.render_width = _whole("render_width", render_width, 16)
-        self.render_height = _whole("render_height", render_height, 16)
+        self.render_width = integer("render_width", render_width, 16)
+        self.render_height = integer("render_height", render_height, 16)
         if terrain_seed is not None:
-            terrain_seed = _whole("terrain_seed", terrain_seed, 0)
+            terrain_seed = integer("terrain_seed", terrain_seed, 0)
         self.terrain_seed = terrain_seed
 
         self.robot_spec: RobotSpec = ROBOTS[robot]
@@ -265,13 +246,13 @@ class LaikagoEnv(gym.Env):
             raise ValueError(
                 f"action_scale must be 3 numbers (abd, hip, knee), got {action_scale!r}"
             )
-        scale = [_number("action_scale", v, 0.0, strict=True) for v in action_scale]
+        scale = [number("action_scale", v, 0.0, strict=True) for v in action_scale]
         self.action_scale = np.tile(np.asarray(scale), 4)
         if action_filter_hz is None:
             self.action_filter_hz = None
             self._filter_keep = 0.0
         else:
-            hz = _number("action_filter_hz", action_filter_hz, 0.0, strict=True)
+            hz = number("action_filter_hz", action_filter_hz, 0.0, strict=True)
             self.action_filter_hz = hz
             # Exact discretisation of the first-order low-pass y' = 2πf (a − y) over one
             # control step with the action held: y ← y + (1 − e^{−2πf·dt}) (a − y).

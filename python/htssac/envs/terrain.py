@@ -17,6 +17,8 @@ import numpy as np
 import pybullet
 import pybullet_data
 
+from htssac.checks import integer, number
+
 TERRAIN_NAMES: tuple[str, ...] = ("flat", "slope", "stairs", "rough")
 
 _FRICTION = 1.0
@@ -25,14 +27,7 @@ _COLOR_B = (0.45, 0.55, 0.5, 1.0)
 
 
 def _positive(name: str, value: Any, *, allow_zero: bool = False) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"terrain parameter {name} must be a number, got {value!r}") from None
-    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
-        bound = ">= 0" if allow_zero else "> 0"
-        raise ValueError(f"terrain parameter {name} must be finite and {bound}, got {value!r}")
-    return v
+    return number(f"terrain parameter {name}", value, 0.0, strict=not allow_zero)
 
 
 @dataclass
@@ -47,7 +42,11 @@ class Terrain:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            if f.init:
+            if f.init and f.type == "int":  # counts (stair steps, waves)
+                setattr(
+                    self, f.name, integer(f"terrain parameter {f.name}", getattr(self, f.name), 1)
+                )
+            elif f.init:
                 setattr(self, f.name, _positive(f.name, getattr(self, f.name)))
 
     @classmethod
@@ -152,19 +151,14 @@ class StairsTerrain(Terrain):
 
     step_height: float = 0.04
     step_length: float = 0.3
-    steps: float = 4
+    steps: int = 4
     top_length: float = 0.6
-    waves: float = 2
+    waves: int = 2
     start_length: float = 1.5
     gap_length: float = 1.0
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        for name in ("steps", "waves"):
-            v = getattr(self, name)
-            if v != int(v):
-                raise ValueError(f"terrain parameter {name} must be a whole number, got {v}")
-            setattr(self, name, int(v))
         self.name = "stairs"
         # Piecewise-constant profile: (x_start, x_end, height) of every raised section.
         sections: list[tuple[float, float, float]] = []

@@ -20,7 +20,9 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
+from htssac.checks import is_integer
 from htssac.choices import ALGOS, ENCODERS, PRECISIONS, SAC_FAMILY
+from htssac.fileio import atomic_write_json
 
 LAIKAGO_ID = "htssac/Laikago-v0"
 
@@ -159,10 +161,8 @@ class TrainConfig:
         return d
 
     def to_json(self, path: str | os.PathLike[str]) -> None:
-        path = Path(path)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps(self.to_dict(), indent=2))
-        os.replace(tmp, path)
+        """Write ``config.json`` atomically."""
+        atomic_write_json(path, self.to_dict())
 
     # ----- derived --------------------------------------------------------------------
     @property
@@ -279,19 +279,15 @@ def normalize_key(key: str) -> str:
     return key.strip().replace("-", "_")
 
 
-def _is_int(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
 def _has_type(name: str, value: Any) -> bool:
     """Whether ``value`` has the declared type of field ``name`` (as validate needs it)."""
     kind = str(_TYPES[name])
     if value is None:
         return "None" in kind
     if name == "hidden_sizes":
-        return isinstance(value, tuple) and all(_is_int(h) for h in value)
+        return isinstance(value, tuple) and all(is_integer(h) for h in value)
     if kind.startswith("int"):
-        return _is_int(value)
+        return is_integer(value)
     if kind.startswith("float"):
         return isinstance(value, (int, float)) and not isinstance(value, bool)
     if kind == "bool":
@@ -311,10 +307,10 @@ def _coerce(key: str, value: Any, from_text: bool = True) -> Any:
         if isinstance(value, str) and not kind.startswith("str") and not from_text:
             raise TypeError  # a quoted number in a TOML or JSON file
         if key == "hidden_sizes":
-            if _is_int(value):
+            if is_integer(value):
                 value = [value]
             if isinstance(value, str) or not all(
-                _is_int(v) or (isinstance(v, float) and v.is_integer()) for v in value
+                is_integer(v) or (isinstance(v, float) and v.is_integer()) for v in value
             ):
                 raise TypeError
             return tuple(int(v) for v in value)

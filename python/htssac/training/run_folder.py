@@ -71,6 +71,12 @@ def read_status(run_dir: Path) -> dict[str, Any]:
     return status if isinstance(status, dict) else {}
 
 
+def read_state(run_dir: Path) -> str | None:
+    """The ``state`` of the run's status (``None`` when there is none)."""
+    state = read_status(run_dir).get("state")
+    return None if state is None else str(state)
+
+
 def last_step(run_dir: Path) -> int:
     """The step of the last status written (0 when there is none)."""
     try:
