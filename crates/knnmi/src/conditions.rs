@@ -5,8 +5,9 @@
 use crate::error::{KnnmiError, Result};
 use crate::ksg::MiOptions;
 use crate::matrix::{check_finite_columns, standardize, Matrix};
-use crate::pair::{mi_pair, Column};
+use crate::pair::mi_pair;
 use crate::parallel;
+use crate::strips::Column;
 use crate::triple::mi_two_one;
 
 /// Validated inputs of the conditions: X (N × d), R (N), options.

@@ -13,6 +13,7 @@
 //! assert!(mi > 0.5);
 //! ```
 
+pub mod algorithm;
 pub mod cli;
 pub mod conditions;
 pub mod digamma;
@@ -25,6 +26,7 @@ pub mod parallel;
 pub mod permutation;
 pub mod search;
 pub mod select;
+pub mod strips;
 pub mod triple;
 
 pub use conditions::{change_rate, delay_mi, redundancy, relevance, ChangeRate};

@@ -15,13 +15,13 @@
 
 use std::cell::RefCell;
 
+use crate::algorithm::Algorithm;
 use crate::digamma::DigammaTable;
-use crate::ksg::Algorithm;
-use crate::pair::{
-    psi_count_sum, psi_k_sum, strip_map, visit_strips, Best, Column, StripPoint, Strips,
-};
 use crate::parallel::map_range;
 use crate::search::partition_point_by;
+use crate::strips::{
+    psi_count_sum, psi_k_sum, strip_map, visit_strips, Best, Column, StripPoint, Strips,
+};
 
 /// A point of the (A, B, C) strips.
 #[derive(Debug, Clone, Copy, Default)]
