@@ -118,7 +118,7 @@ def profile_settings(profile: str) -> PipelineSettings:
         return PipelineSettings(
             profile="paper",
             buffer_steps=10_000,
-            hts_steps=500_000,
+            hts_steps=150_000,  # the walking budget (docs/learning/): ~45 min on 2 cores
             eval_steps=1000,
             eval_episodes=3,
             gif=True,

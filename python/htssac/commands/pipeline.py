@@ -16,7 +16,8 @@ DESCRIPTION = (
     "interrupted training. Options left out take the profile's values: 'quick' (minutes on "
     "2 CPU cores, every artefact): 4000-transition buffer, 15,000 HTS-SAC steps with 64×64 "
     "nets, 1000-step evaluation on all four terrains; 'paper': 10,000-transition buffer, "
-    "500,000 steps with 256×256 nets, 3 × 1000-step evaluation with GIFs."
+    "150,000 steps with 256×256 nets (the walking recipe of configs/paper.toml, docs/learning/), "
+    "3 × 1000-step evaluation with GIFs."
 )
 
 

@@ -11,19 +11,22 @@ from __future__ import annotations
 import time
 from collections import deque
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import torch
 
 from htssac.evaluation import rollout
+from htssac.layout import HistoryLayout
 
 from . import checkpoint as ck
 from .config import TrainConfig
 from .environment import EVAL_SEED_OFFSET, env_rng_state, start_env
 from .metrics import MetricsLog, run_summary
-from .run_folder import finished_at, save_checkpoint, write_status
+from .run_folder import finished_at, latest_checkpoint, save_checkpoint, write_status
 
 EVAL_KEYS = ("eval_return", "eval_speed", "eval_steps", "fell_rate")
 
@@ -47,12 +50,39 @@ def evaluate_epoch(
     }
 
 
-def finished_summary(state: dict, config: TrainConfig, out_dir: Path) -> dict | None:
-    """The summary of a loaded checkpoint that has nothing left to do, else ``None``."""
-    if not finished_at(state, config, out_dir):
-        return None
-    step, wall = int(state["step"]), float(state["wall_time_s"])
-    return run_summary(config, out_dir, step, wall, state["metrics"])
+@dataclass
+class RunSetup:
+    """What the trainer hands a loop: the validated config, the run folder, the
+    history-wrapped environments, the layout and channel names, the device, whether it
+    resumes, ``begin`` (writes the run's files) and the checkpoint's ``meta``."""
+
+    config: TrainConfig
+    out_dir: Path
+    env: gym.Env
+    eval_env: gym.Env | None
+    layout: HistoryLayout
+    names: tuple[str, ...]
+    device: torch.device
+    resume: bool
+    begin: Callable[[], None]
+    meta: dict[str, Any]
+
+
+def start_or_resume(setup: RunSetup, agent: Any) -> tuple[dict | None, dict | None]:
+    """``(state, finished)``: a fresh run seeds the global RNGs (``(None, None)``); a resumed
+    one loads its checkpoint into ``agent`` and the RNGs (``(state, None)``), unless it
+    has nothing left to do (``(state, its summary)``, nothing loaded)."""
+    config = setup.config
+    if not setup.resume:
+        ck.seed_everything(config.seed)
+        return None, None
+    state = ck.load_torch(latest_checkpoint(setup.out_dir), setup.device)
+    if finished_at(state, config, setup.out_dir):
+        step, wall = int(state["step"]), float(state["wall_time_s"])
+        return state, run_summary(config, setup.out_dir, step, wall, state["metrics"])
+    agent.load_state_dict(state["agent"])
+    ck.set_rng_state(state["rng"])
+    return state, None
 
 
 class Epochs:
@@ -62,18 +92,10 @@ class Epochs:
     checkpoint has loaded, so that a refused resume writes nothing.
     """
 
-    def __init__(
-        self,
-        config: TrainConfig,
-        out_dir: Path,
-        agent: Any,
-        eval_env: gym.Env | None,
-        meta: dict[str, Any],
-        state: dict[str, Any] | None,
-        begin: Callable[[], None],
-    ) -> None:
+    def __init__(self, setup: RunSetup, agent: Any, state: dict[str, Any] | None) -> None:
+        config, out_dir, eval_env = setup.config, setup.out_dir, setup.eval_env
         self.config, self.out_dir, self.agent = config, out_dir, agent
-        self.eval_env, self.meta = eval_env, meta
+        self.eval_env, self.meta = eval_env, setup.meta
         if state is None:
             self.step, self.epoch, self.wall0, rows = 0, 0, 0.0, []
             self.recent: deque[float] = deque(maxlen=20)
@@ -81,7 +103,7 @@ class Epochs:
             self.step, self.epoch = int(state["step"]), int(state["epoch"])
             self.wall0, rows = float(state["wall_time_s"]), state["metrics"]
             self.recent = deque(state["recent_returns"], maxlen=20)
-        begin()
+        setup.begin()
         if eval_env is not None:
             rng = state.get("eval_env_rng") if state else None
             start_env(eval_env, config.seed + EVAL_SEED_OFFSET, rng)

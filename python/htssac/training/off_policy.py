@@ -10,63 +10,41 @@ with its global step index in the buffer's ``index`` column.
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Any
-
-import gymnasium as gym
 import numpy as np
 import torch
 
-from htssac.layout import HistoryLayout
-
-from . import checkpoint as ck
-from .config import TrainConfig
 from .environment import env_rng_state, start_env
-from .epochs import Epochs, finished_summary
+from .epochs import Epochs, RunSetup, start_or_resume
 from .factory import build_agent
-from .run_folder import CHECKPOINT_DIR, REPLAY_FILE, latest_checkpoint
+from .run_folder import CHECKPOINT_DIR, REPLAY_FILE
 
 
-def train_off_policy(
-    config: TrainConfig,
-    out_dir: Path,
-    env: gym.Env,
-    eval_env: gym.Env | None,
-    layout: HistoryLayout,
-    names: tuple[str, ...],
-    device: torch.device,
-    resume: bool,
-    begin,
-    meta: dict[str, Any],
-) -> dict:
-    """Train into ``out_dir``; ``env`` and ``eval_env`` are history-wrapped.  Returns the
-    summary (that of the checkpoint when a resumed run has nothing left to do)."""
+def train_off_policy(setup: RunSetup) -> dict:
+    """Train into ``setup.out_dir``; returns the summary (that of the checkpoint when a
+    resumed run has nothing left to do)."""
     from htssac.agents import ReplayBuffer
 
-    agent = build_agent(config, layout, env.action_space, device)
-    obs_dim = len(names)
+    config, env, out_dir = setup.config, setup.env, setup.out_dir
+    agent = build_agent(config, setup.layout, env.action_space, setup.device)
     low, high = env.action_space.low, env.action_space.high
     rng = np.random.default_rng(config.seed)
-    state = None
-    if resume:
-        state = ck.load_torch(latest_checkpoint(out_dir), device)
-        finished = finished_summary(state, config, out_dir)
-        if finished is not None:
-            return finished
-        agent.load_state_dict(state["agent"])
+    state, finished = start_or_resume(setup, agent)
+    if finished is not None:
+        return finished
+    if state is None:
+        buffer = ReplayBuffer(
+            len(setup.names), len(low), config.replay_size, setup.names, setup.device
+        )
+        episode = 0
+    else:
         buffer = ReplayBuffer.load(
-            out_dir / CHECKPOINT_DIR / state["buffer_file"], config.replay_size, device
+            out_dir / CHECKPOINT_DIR / state["buffer_file"], config.replay_size, setup.device
         )
         buffer.mark_truncated_last()  # the running episode ends at the checkpoint
-        ck.set_rng_state(state["rng"])
         rng.bit_generator.state = state["loop_rng"]
         episode = state["episode"] + 1
-    else:
-        ck.seed_everything(config.seed)
-        buffer = ReplayBuffer(obs_dim, len(low), config.replay_size, names, device)
-        episode = 0
-    book = Epochs(config, out_dir, agent, eval_env, meta, state, begin)
-    step, total = book.step, config.steps
+    book = Epochs(setup, agent, state)
+    step, total, layout = book.step, config.steps, setup.layout
 
     x, info = start_env(env, config.seed, state.get("env_rng") if state else None)
     obs = info["raw_obs"]

@@ -3,55 +3,30 @@ rollout of ``n_steps`` steps each."""
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Any
-
 import gymnasium as gym
 import numpy as np
 import torch
 
 from htssac.envs.wrappers import HistoryWrapper
-from htssac.layout import HistoryLayout
 
-from . import checkpoint as ck
-from .config import TrainConfig
 from .environment import episode_seed, make_env
-from .epochs import Epochs, finished_summary
+from .epochs import Epochs, RunSetup, start_or_resume
 from .factory import build_agent
-from .run_folder import latest_checkpoint
 
 
-def train_ppo(
-    config: TrainConfig,
-    out_dir: Path,
-    env: gym.Env,
-    eval_env: gym.Env | None,
-    layout: HistoryLayout,
-    names: tuple[str, ...],
-    device: torch.device,
-    resume: bool,
-    begin,
-    meta: dict[str, Any],
-) -> dict:
-    """Train into ``out_dir`` (``env`` gives the spaces; the rollouts run on ``n_envs``
-    fresh history-wrapped copies).  Returns the summary."""
+def train_ppo(setup: RunSetup) -> dict:
+    """Train into ``setup.out_dir`` (``setup.env`` gives the spaces; the rollouts run on
+    ``n_envs`` fresh history-wrapped copies).  Returns the summary."""
     from htssac.agents.ppo import RolloutStorage
 
-    agent = build_agent(config, layout, env.action_space, device)
+    config, env, layout = setup.config, setup.env, setup.layout
+    agent = build_agent(config, layout, env.action_space, setup.device)
     n_envs = config.n_envs
-    state = None
-    if resume:
-        state = ck.load_torch(latest_checkpoint(out_dir), device)
-        finished = finished_summary(state, config, out_dir)
-        if finished is not None:
-            return finished
-        agent.load_state_dict(state["agent"])
-        ck.set_rng_state(state["rng"])
-        it = state["iteration"]
-    else:
-        ck.seed_everything(config.seed)
-        it = 0
-    book = Epochs(config, out_dir, agent, eval_env, meta, state, begin)
+    state, finished = start_or_resume(setup, agent)
+    if finished is not None:
+        return finished
+    it = 0 if state is None else state["iteration"]
+    book = Epochs(setup, agent, state)
     step, total = book.step, config.steps
 
     venv = gym.vector.SyncVectorEnv(

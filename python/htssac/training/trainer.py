@@ -16,6 +16,7 @@ from htssac.layout import HistoryLayout
 
 from .config import TrainConfig
 from .environment import make_env
+from .epochs import RunSetup
 from .factory import resolve_layout
 from .machine import keep_freed_memory, resolve_device, set_threads
 from .off_policy import train_off_policy
@@ -90,8 +91,9 @@ def _train_locked(config: TrainConfig, out_dir: Path, resume: bool, lock: RunFol
         _note_if_no_updates(config)
         loop = train_ppo if config.algo == "ppo" else train_off_policy
         meta = _meta(raw_env, names, layout)
+        setup = RunSetup(config, out_dir, env, eval_env, layout, names, device, resume, begin, meta)
         try:
-            return loop(config, out_dir, env, eval_env, layout, names, device, resume, begin, meta)
+            return loop(setup)
         except BaseException as exc:
             if started:
                 state = "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed"
