@@ -90,8 +90,8 @@ def htssac_steps_per_s(
 
 def htssac_updates_per_s(env_id: str, updates: int, seed: int, variant: str = "fp32") -> np.ndarray:
     from htssac.agents import SAC, ReplayBuffer
-    from htssac.layout import HistoryLayout
     from htssac.envs.wrappers import channel_names_of
+    from htssac.layout import HistoryLayout
 
     torch.manual_seed(seed)
     env = gym.make(env_id, **_env_kwargs(env_id))
