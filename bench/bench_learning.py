@@ -258,8 +258,11 @@ def _read_runs(out: Path) -> list[tuple[dict[str, Any], list[dict[str, Any]]]]:
     return runs
 
 
-def _median(values: list[float]) -> float | str:
-    return round(float(np.median(values)), 1) if values else ""
+def _median(values: list[float], digits: int = 1) -> float | int | str:
+    if not values:
+        return ""
+    m = round(float(np.median(values)), digits)
+    return int(m) if digits == 0 else m
 
 
 def _machine() -> str:
@@ -369,7 +372,7 @@ def write_summary(out: Path, note: str = "") -> str:
             {
                 "method": m,
                 "seeds walking": f"{len(walked)} of {len(mine)}",
-                "median walk step": _median([r["walk_step"] for r in walked]),
+                "median walk step": _median([r["walk_step"] for r in walked], 0),
                 "median walk min": _median([r["walk_wall_min"] for r in walked]),
                 "mean final speed": round(float(np.mean([r["final_speed"] for r in mine])), 3),
             }
