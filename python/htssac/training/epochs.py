@@ -39,9 +39,10 @@ def evaluate_epoch(
     steps survived and fall rate."""
     if env is None or config.eval_episodes == 0 or config.eval_steps == 0:
         return dict.fromkeys(EVAL_KEYS, float("nan"))
-    runs = [rollout(env, act, config.eval_steps, config.terrain).metrics()]
-    runs += [rollout(env, act, config.eval_steps, config.terrain).metrics()
-             for _ in range(config.eval_episodes - 1)]  # fmt: skip
+    runs = [
+        rollout(env, act, config.eval_steps, config.terrain).metrics()
+        for _ in range(config.eval_episodes)
+    ]
     return {
         "eval_return": float(np.mean([r["return"] for r in runs])),
         "eval_speed": float(np.mean([r["speed"] for r in runs])),
