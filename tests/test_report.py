@@ -147,3 +147,34 @@ def test_compare_paths_skip_files_of_a_sweep_glob(tmp_path) -> None:
         expand_run_dirs([str(tmp_path / "sweep.json")])
     with pytest.raises(FileNotFoundError):
         expand_run_dirs([str(tmp_path / "missing")])
+
+
+def test_difference_ci80_is_welchs_interval():
+    from htssac.report import difference_ci80, t90
+
+    a, b = [1.0, 2.0, 3.0], [0.0, 0.5, 1.0, 1.5]
+    diff, low, high = difference_ci80(a, b)
+    va, vb = np.var(a, ddof=1) / 3, np.var(b, ddof=1) / 4
+    df = (va + vb) ** 2 / (va**2 / 2 + vb**2 / 3)
+    half = t90(int(df)) * math.sqrt(va + vb)
+    assert diff == pytest.approx(1.25)
+    assert (low, high) == pytest.approx((1.25 - half, 1.25 + half))
+    assert difference_ci80([1.0, float("nan"), 1.0], [0.5, 0.5]) == (0.5, 0.5, 0.5)
+    one_seed = difference_ci80([1.0], [0.2, 0.4])
+    assert one_seed[0] == pytest.approx(0.7) and math.isnan(one_seed[1])
+    assert all(math.isnan(v) for v in difference_ci80([], [1.0]))
+
+
+def test_compare_states_hts_sac_minus_sac_per_terrain(tmp_path):
+    runs = [fake_run(tmp_path, "hts-sac", s, 900, 0.40 + 0.02 * s) for s in range(3)]
+    runs += [fake_run(tmp_path, "sac", s, 880, 0.30 + 0.04 * s) for s in range(2)]
+    data = compare_runs(runs, tmp_path / "report")
+    flat = next(r for r in data["hts_minus_sac"] if r["terrain"] == "flat")
+    assert flat["difference"] == pytest.approx(0.42 - 0.32)
+    assert flat["ci80_low"] < flat["difference"] < flat["ci80_high"]
+    assert (flat["n_hts_sac"], flat["n_sac"]) == (3, 2)
+    md = (tmp_path / "report" / "report.md").read_text()
+    assert "HTS-SAC − SAC" in md and "80% interval" in md
+    assert (tmp_path / "report" / "hts_minus_sac.csv").is_file()
+    # a report without both methods has no such section
+    assert compare_runs(runs[:3], tmp_path / "only-hts")["hts_minus_sac"] == []

@@ -30,7 +30,7 @@ import numpy as np
 
 from .checks import integer
 from .fileio import atomic_write_bytes, atomic_write_csv, atomic_write_json, atomic_write_text
-from .training.run_folder import CONFIG_FILE, EVAL_DIR, METRICS_FILE, STATUS_FILE
+from .training.run_folder import CONFIG_FILE, EVAL_DIR, METRICS_FILE, RUN_SPEC_FILE, STATUS_FILE
 
 # --------------------------------------------------------------------------------------
 # atomic writers
@@ -144,10 +144,12 @@ class RunInfo:
     metrics: list[dict[str, str]] = field(default_factory=list)
     eval_rows: list[dict[str, str]] = field(default_factory=list)
     error: str | None = None
+    tag: str = ""  # a sweep's variant (run.json), e.g. "h512"
 
     @property
     def label(self) -> str:
-        return algo_label(self.algo)
+        """The group the run is reported in: the algorithm, and its variant if any."""
+        return algo_label(self.algo) + (f" {self.tag}" if self.tag else "")
 
     def curve(self) -> tuple[np.ndarray, np.ndarray, str]:
         """(steps, returns, column) of the reward curve: eval_return, else train_return."""
@@ -206,6 +208,7 @@ def read_run(path: str | os.PathLike[str]) -> RunInfo:
         raise FileNotFoundError(f"run folder not found: {path}")
     config = _read_json(path / CONFIG_FILE)
     status = _read_json(path / STATUS_FILE)
+    spec = _read_json(path / RUN_SPEC_FILE)
     if not config and not (path / METRICS_FILE).is_file():
         raise ValueError(f"{path} is not a run folder (no config.json or metrics.csv)")
     config_file, status_file = path / CONFIG_FILE, path / STATUS_FILE
@@ -224,6 +227,7 @@ def read_run(path: str | os.PathLike[str]) -> RunInfo:
         metrics=read_csv(path / METRICS_FILE),
         eval_rows=read_csv(path / EVAL_DIR / "summary.csv"),
         error=status.get("error"),
+        tag=str(spec.get("tag") or ""),
     )
 
 
@@ -261,12 +265,40 @@ def mean_ci80(values: np.ndarray, axis: int = 0) -> tuple[np.ndarray, np.ndarray
     return mean, t90(n - 1) * std / math.sqrt(n)
 
 
+def difference_ci80(a: Iterable[float], b: Iterable[float]) -> tuple[float, float, float]:
+    """``mean(a) − mean(b)`` and its 80% confidence interval ``(diff, low, high)``.
+
+    Welch's interval (unequal variances, Welch–Satterthwaite degrees of freedom, rounded
+    down); NaNs are left out.  Fewer than two finite values on either side: NaN bounds.
+    """
+    x = np.array([v for v in a if math.isfinite(v)], dtype=float)
+    y = np.array([v for v in b if math.isfinite(v)], dtype=float)
+    if x.size == 0 or y.size == 0:
+        return float("nan"), float("nan"), float("nan")
+    diff = float(x.mean() - y.mean())
+    if x.size < 2 or y.size < 2:
+        return diff, float("nan"), float("nan")
+    vx, vy = x.var(ddof=1) / x.size, y.var(ddof=1) / y.size
+    se = math.sqrt(vx + vy)
+    if se == 0:
+        return diff, diff, diff
+    df = (vx + vy) ** 2 / (vx**2 / (x.size - 1) + vy**2 / (y.size - 1))
+    half = t90(max(1, int(df))) * se
+    return diff, diff - half, diff + half
+
+
 def mean_std(values: Iterable[float]) -> tuple[float, float, int]:
     vals = np.array([v for v in values if math.isfinite(v)], dtype=float)
     if vals.size == 0:
         return float("nan"), float("nan"), 0
     std = float(vals.std(ddof=1)) if vals.size > 1 else 0.0
     return float(vals.mean()), std, int(vals.size)
+
+
+def _interval(low: float, high: float, digits: int = 3) -> str:
+    if not (math.isfinite(low) and math.isfinite(high)):
+        return "– (needs 2 seeds a side)"
+    return f"[{low:.{digits}f}, {high:.{digits}f}]"
 
 
 def _fmt_pm(mean: float, std: float, n: int, digits: int = 3) -> str:
@@ -287,7 +319,9 @@ def _groups(runs: Sequence[RunInfo]) -> dict[str, list[RunInfo]]:
     for run in runs:
         out.setdefault(run.label, []).append(run)
     order = {name: i for i, name in enumerate(ALGO_ORDER)}
-    return dict(sorted(out.items(), key=lambda kv: (order.get(kv[0], 99), kv[0])))
+    return dict(
+        sorted(out.items(), key=lambda kv: (order.get(algo_label(kv[1][0].algo), 99), kv[0]))
+    )
 
 
 def _plot_reward_curves(groups: Mapping[str, list[RunInfo]], path: Path) -> bool:
@@ -457,10 +491,35 @@ def compare_runs(
     speed_pretty, speed_raw = per_terrain("speed_mean", 3)
     yaw_pretty, yaw_raw = per_terrain("yaw_mse", 5)
     fall_pretty, fall_raw = per_terrain("fall_rate", 2)
+    ydev_pretty, ydev_raw = per_terrain("y_dev", 3)
+    yvar_pretty, yvar_raw = per_terrain("y_var", 4)
     if terrains:
         atomic_write_csv(out / "speed.csv", speed_raw, raw_cols)
         atomic_write_csv(out / "yaw_mse.csv", yaw_raw, raw_cols)
         atomic_write_csv(out / "fall_rate.csv", fall_raw, raw_cols)
+        atomic_write_csv(out / "y_deviation.csv", ydev_raw, raw_cols)
+        atomic_write_csv(out / "y_variance.csv", yvar_raw, raw_cols)
+
+    # ---- the paper's question: HTS-SAC − SAC per terrain
+    diff_rows = []
+    if terrains and "HTS-SAC" in groups and "SAC" in groups:
+        for terrain in terrains:
+            hts = [r.eval_value(terrain, "speed_mean") for r in groups["HTS-SAC"]]
+            sac = [r.eval_value(terrain, "speed_mean") for r in groups["SAC"]]
+            diff, low, high = difference_ci80(hts, sac)
+            diff_rows.append(
+                {
+                    "terrain": terrain,
+                    "hts_sac": mean_std(hts)[0],
+                    "sac": mean_std(sac)[0],
+                    "difference": diff,
+                    "ci80_low": low,
+                    "ci80_high": high,
+                    "n_hts_sac": mean_std(hts)[2],
+                    "n_sac": mean_std(sac)[2],
+                }  # fmt: skip
+            )
+        atomic_write_csv(out / "hts_minus_sac.csv", diff_rows, list(diff_rows[0]))
 
     # ---- plots
     curves_drawn = _plot_reward_curves(groups, out / "reward_curves.png")
@@ -506,10 +565,37 @@ def compare_runs(
             "that fell early; `paper`: the paper's average over all terrains (DDPG and PPO did "
             "not converge there).\n"
         )
+        if diff_rows:
+            md.append("\n## HTS-SAC − SAC, speed per terrain (m/s)\n")
+            md.append(
+                markdown_table(
+                    [
+                        {**row, "80% interval": _interval(row["ci80_low"], row["ci80_high"])}
+                        for row in diff_rows
+                    ],
+                    [
+                        "terrain",
+                        "hts_sac",
+                        "sac",
+                        "difference",
+                        "80% interval",
+                        "n_hts_sac",
+                        "n_sac",
+                    ],
+                )
+            )
+            md.append(
+                "\nDifference of the mean speeds over seeds with Welch's 80% interval; an "
+                "interval that holds 0 does not tell the methods apart.\n"
+            )
         md.append("\n## Fall rate per terrain\n")
         md.append(markdown_table(fall_pretty, t_cols))
         md.append("\n## Yaw-angle MSE per terrain, rad² (Table 5)\n")
         md.append(markdown_table(yaw_pretty, t_cols))
+        md.append("\n## Lateral (Y) deviation and its variance per terrain, m and m² (Table 5)\n")
+        md.append(markdown_table(ydev_pretty, t_cols))
+        md.append("\n")
+        md.append(markdown_table(yvar_pretty, t_cols))
     else:
         md.append("\nNo run has evaluation tables (eval/summary.csv); run `htssac evaluate`.\n")
     md_text = tidy_markdown("".join(md))
@@ -522,6 +608,9 @@ def compare_runs(
         "speed": speed_raw,
         "yaw_mse": yaw_raw,
         "fall_rate": fall_raw,
+        "y_deviation": ydev_raw,
+        "y_variance": yvar_raw,
+        "hts_minus_sac": diff_rows,
         "terrains": terrains,
     }
     atomic_write_json(out / "report.json", data)

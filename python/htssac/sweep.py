@@ -13,6 +13,11 @@ False)``); ``address`` joins an existing cluster instead (``"auto"`` or
   interrupted or failed runs from their last checkpoint (``train(config, dir,
   resume=True)``).
 * ``sweep.json`` / ``sweep.md`` list every run and its outcome, updated as runs end.
+* With a results store (``store``, :mod:`htssac.store`), each finished run's small results
+  are published to ``STORE/runs/<run>/``; a run already done there is skipped even when
+  ``OUT`` is empty (another machine, another day), a partial one is redone, and the
+  store's report (``STORE/report/``) is rebuilt from every run it holds.  A finished
+  campaign needs neither training nor Ray.
 """
 
 from __future__ import annotations
@@ -27,7 +32,8 @@ from typing import Any
 
 from .fileio import atomic_write_json, atomic_write_text
 from .report import markdown_table
-from .training.run_folder import EVAL_DIR, STATUS_FILE, read_state, read_status
+from .store import ResultsStore
+from .training.run_folder import EVAL_DIR, RUN_SPEC_FILE, STATUS_FILE, read_state, read_status
 
 
 @dataclass(frozen=True)
@@ -39,11 +45,25 @@ class RunSpec:
     seed: int
     name: str
     config: Any  # a TrainConfig (or whatever the injected train function takes)
+    tag: str = ""  # a campaign's variant, e.g. "h512" (part of the name and the label)
+
+    def describe(self) -> dict[str, Any]:
+        """The run's ``run.json``: how the sweep named it."""
+        return {"name": self.name, "algo": self.algo, "terrain": self.terrain,
+                "seed": self.seed, "tag": self.tag}  # fmt: skip
 
 
-def run_name(algo: str, terrain: str, seed: int) -> str:
-    """``<algo>-<terrain>-s<seed>``, the run's folder name."""
-    return f"{algo}-{terrain}-s{seed}"
+def run_name(algo: str, terrain: str, seed: int, tag: str = "") -> str:
+    """``<algo>-<terrain>-s<seed>`` (``-<tag>`` appended when given), the run's folder."""
+    return f"{algo}-{terrain}-s{seed}" + (f"-{tag}" if tag else "")
+
+
+def check_tag(tag: str) -> str:
+    """A tag is a short name: letters, digits, ``.``, ``_`` and ``-`` (no leading ``-``)."""
+    tag = str(tag).strip()
+    if tag and (tag[0] == "-" or not all(c.isalnum() or c in "._-" for c in tag)):
+        raise ValueError(f"bad tag {tag!r}: use letters, digits, '.', '_' or '-', e.g. h512")
+    return tag
 
 
 def _split(value: str | Sequence[Any]) -> list[str]:
@@ -79,8 +99,11 @@ def plan_runs(
     layout: str | os.PathLike[str] | None = None,
     overrides: Mapping[str, Any] | None = None,
     cpus_per_run: float | None = None,
+    tag: str = "",
 ) -> list[RunSpec]:
-    """The runs of algos × seeds × terrains over ``base_config`` (a TrainConfig)."""
+    """The runs of algos × seeds × terrains over ``base_config`` (a TrainConfig);
+    ``tag`` names a variant (its runs are ``<algo>-<terrain>-s<seed>-<tag>``)."""
+    tag = check_tag(tag)
     algo_list = _split(algos)
     seed_list = parse_seeds(seeds)
     terrain_list = _split(terrains)
@@ -128,7 +151,8 @@ def plan_runs(
                 cfg = base_config.with_overrides(over)
                 if hasattr(cfg, "validate"):  # refused while planning, not inside a task
                     cfg.validate()
-                specs.append(RunSpec(algo, terrain, seed, run_name(algo, terrain, seed), cfg))
+                name = run_name(algo, terrain, seed, tag)
+                specs.append(RunSpec(algo, terrain, seed, name, cfg, tag))
     return specs
 
 
@@ -203,6 +227,7 @@ def run_sweep(
     evaluate: Mapping[str, Any] | None = None,
     ship_code: bool = False,
     log: Callable[[str], None] | None = print,
+    store: str | os.PathLike[str] | ResultsStore | None = None,
 ) -> dict[str, Any]:
     """Run ``specs`` as Ray tasks into ``out_dir``; returns (and writes) the sweep summary.
 
@@ -212,14 +237,8 @@ def run_sweep(
     ``ship_code``: with ``address``, upload this ``htssac`` package to the cluster's
     workers (Ray runtime environment ``py_modules``) instead of relying on an install
     there.  Run folders must be on storage that the driver and the workers share.
+    ``store``: a results store (see the module doc); its report is rebuilt at the end.
     """
-    try:
-        import ray
-    except ModuleNotFoundError:
-        raise ValueError(
-            "htssac sweep needs Ray, an optional extra: pip install 'htssac[sweep]'"
-        ) from None
-
     if num_cpus is not None and (isinstance(num_cpus, bool) or int(num_cpus) < 1):
         raise ValueError(f"num_cpus must be at least 1, got {num_cpus}")
     if not cpus_per_run > 0 or not gpus_per_run >= 0:
@@ -231,62 +250,57 @@ def run_sweep(
             value = evaluate.get(key, 1)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"evaluation {key} must be an integer >= 1, got {value!r}")
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     names = [s.name for s in specs]
     if len(set(names)) != len(names):
         raise ValueError("two runs of the sweep share a folder name")
-    results: dict[str, dict[str, Any]] = {}
-    todo: list[RunSpec] = []
-    for spec in specs:
-        evaluated = (out / spec.name / EVAL_DIR / "summary.csv").is_file()
-        if read_state(out / spec.name) == "finished" and (evaluated or not evaluate):
-            results[spec.name] = {"outcome": "skipped", "wall_time_s": 0.0}
-        else:
-            todo.append(spec)
+    if store is not None and not isinstance(store, ResultsStore):
+        store = ResultsStore(store)
+    out = Path(out_dir)
 
     def say(msg: str) -> None:
         if log:
             log(msg)
 
+    def finished_in(run: Path) -> bool:
+        return read_state(run) == "finished" and (
+            not evaluate or (run / EVAL_DIR / "summary.csv").is_file()
+        )
+
+    def keep(spec: RunSpec) -> None:
+        """Name the finished run (run.json) and publish it to the store."""
+        run = out / spec.name
+        atomic_write_json(run / RUN_SPEC_FILE, spec.describe())
+        if store is not None and finished_in(run):
+            store.publish(spec.name, run)
+
+    results: dict[str, dict[str, Any]] = {}
+    todo: list[RunSpec] = []
+    for spec in specs:  # every stored run is checked before anything trains
+        if store is None:
+            continue
+        state = store.state(spec.name, evaluated=bool(evaluate))
+        if state == "done":
+            store.check_matches(spec.name, spec.config)
+            results[spec.name] = {"outcome": "stored", "wall_time_s": 0.0}
+        elif state == "partial":
+            say(f"  {spec.name}: the store holds a partial copy; it is redone")
+            store.discard(spec.name)
+    out.mkdir(parents=True, exist_ok=True)
+    for spec in specs:
+        if spec.name in results:
+            continue
+        if finished_in(out / spec.name):
+            keep(spec)
+            results[spec.name] = {"outcome": "skipped", "wall_time_s": 0.0}
+        else:
+            todo.append(spec)
     say(
         f"sweep: {len(specs)} run(s), {len(specs) - len(todo)} finished already, {len(todo)} to run"
     )
     _write_summary(out, specs, results)
-    started_here = False
     t0 = time.time()
     if todo:
-        if not ray.is_initialized():
-            if address:
-                runtime_env = {"py_modules": [str(Path(__file__).resolve().parent)]}
-                try:
-                    ray.init(
-                        address=address,
-                        log_to_driver=False,
-                        runtime_env=runtime_env if ship_code else None,
-                    )
-                except Exception as exc:  # Ray raises many types for a bad address
-                    first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-                    raise ValueError(
-                        f"cannot join the Ray cluster at {address!r}: {type(exc).__name__}"
-                        + (f": {first}" if first else "")
-                    ) from exc
-            else:
-                # local workers inherit the driver's environment: make htssac importable
-                path = os.environ.get("PYTHONPATH", "")
-                if _package_path() not in path.split(os.pathsep):
-                    os.environ["PYTHONPATH"] = os.pathsep.join(
-                        p for p in (_package_path(), path) if p
-                    )
-                os.environ.setdefault("OMP_NUM_THREADS", str(max(1, int(cpus_per_run))))
-                ray.init(
-                    num_cpus=num_cpus or os.cpu_count() or 1,
-                    num_gpus=None if gpus_per_run else 0,
-                    include_dashboard=False,
-                    log_to_driver=False,
-                    logging_level="ERROR",
-                )
-            started_here = True
+        ray, started_here = _start_ray(address, ship_code, num_cpus, cpus_per_run, gpus_per_run)
         try:
             task = ray.remote(execute_run).options(
                 num_cpus=cpus_per_run, num_gpus=gpus_per_run, max_retries=0
@@ -307,6 +321,8 @@ def run_sweep(
                     error = f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
                     mark_failed(out / spec.name, error, str(exc))
                     res = {"outcome": "failed", "error": error}
+                if res["outcome"] != "failed":
+                    keep(spec)
                 results[spec.name] = res
                 extra = f": {res.get('error')}" if res["outcome"] == "failed" else ""
                 say(f"  {spec.name}: {res['outcome']}{extra} ({len(pending)} left)")
@@ -315,6 +331,11 @@ def run_sweep(
             if started_here:
                 ray.shutdown()
     summary = _write_summary(out, specs, results, wall=time.time() - t0)
+    if store is not None and store.run_dirs():
+        from .report import compare_runs
+
+        compare_runs(store.run_dirs(), store.report_dir, title=f"htssac: {store.root.name}")
+        say(f"store: {len(store.run_dirs())} run(s) in {store.runs_dir}; report {store.report_dir}")
     counts = summary["counts"]
     say(
         "sweep done: "
@@ -322,6 +343,52 @@ def run_sweep(
         + f"; see {out / 'sweep.md'}"
     )
     return summary
+
+
+def _start_ray(
+    address: str | None,
+    ship_code: bool,
+    num_cpus: int | None,
+    cpus_per_run: float,
+    gpus_per_run: float,
+) -> tuple[Any, bool]:
+    """Ray, joined to ``address`` or started locally: ``(ray, started_here)``."""
+    try:
+        import ray
+    except ModuleNotFoundError:
+        raise ValueError(
+            "htssac sweep needs Ray, an optional extra: pip install 'htssac[sweep]'"
+        ) from None
+    if ray.is_initialized():
+        return ray, False
+    if address:
+        runtime_env = {"py_modules": [str(Path(__file__).resolve().parent)]}
+        try:
+            ray.init(
+                address=address,
+                log_to_driver=False,
+                runtime_env=runtime_env if ship_code else None,
+            )
+        except Exception as exc:  # Ray raises many types for a bad address
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+            raise ValueError(
+                f"cannot join the Ray cluster at {address!r}: {type(exc).__name__}"
+                + (f": {first}" if first else "")
+            ) from exc
+        return ray, True
+    # local workers inherit the driver's environment: make htssac importable
+    path = os.environ.get("PYTHONPATH", "")
+    if _package_path() not in path.split(os.pathsep):
+        os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (_package_path(), path) if p)
+    os.environ.setdefault("OMP_NUM_THREADS", str(max(1, int(cpus_per_run))))
+    ray.init(
+        num_cpus=num_cpus or os.cpu_count() or 1,
+        num_gpus=None if gpus_per_run else 0,
+        include_dashboard=False,
+        log_to_driver=False,
+        logging_level="ERROR",
+    )
+    return ray, True
 
 
 def _write_summary(
@@ -337,6 +404,7 @@ def _write_summary(
             {
                 "run": spec.name,
                 "algo": spec.algo,
+                "tag": spec.tag,
                 "terrain": spec.terrain,
                 "seed": spec.seed,
                 "outcome": res.get("outcome", "pending"),
@@ -356,7 +424,8 @@ def _write_summary(
         + ", ".join(f"{v} {k}" for k, v in counts.items())
         + "\n\n"
         + markdown_table(
-            rows, ["run", "algo", "terrain", "seed", "outcome", "state", "wall_time_s", "error"]
+            rows,
+            ["run", "algo", "tag", "terrain", "seed", "outcome", "state", "wall_time_s", "error"],
         )
         + f"\nCompare with `htssac compare {out} --out REPORT_DIR`.\n",
     )

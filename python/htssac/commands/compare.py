@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from htssac.store import ResultsStore, is_store
 from htssac.training.run_folder import CONFIG_FILE, METRICS_FILE
 
 HELP = "compare runs: reward curves (80%% bands), speed per terrain, yaw MSE, final rewards"
@@ -13,12 +14,14 @@ DESCRIPTION = (
     "REPORT_DIR/report.md (and report.html) with reward curves and 80% confidence bands "
     "over seeds (Fig. 6), speed per terrain (Fig. 10), yaw-angle MSE (Table 5), fall rates "
     "and final rewards (Table 3), plus CSV tables. Every run is listed. A folder holding "
-    "run folders (a sweep) may be given instead of the runs."
+    "run folders (a sweep) may be given instead of the runs, or a results store (its "
+    "finished runs under STORE/runs/)."
 )
 
 
 def expand_run_dirs(paths: list[str]) -> list[Path]:
-    """Run folders; a folder without config.json stands for the run folders inside it.
+    """Run folders; a folder without config.json stands for the run folders inside it,
+    a results store for its finished runs.
 
     Plain files among the paths (``sweep/*`` also matches ``sweep.json``) are skipped;
     a path that does not exist is an error."""
@@ -33,6 +36,12 @@ def expand_run_dirs(paths: list[str]) -> list[Path]:
             raise FileNotFoundError(f"run folder not found: {p}")
         if (p / CONFIG_FILE).is_file() or (p / METRICS_FILE).is_file():
             out.append(p)
+            continue
+        if is_store(p):
+            stored = ResultsStore(p).run_dirs()
+            if not stored:
+                raise ValueError(f"results store {p} holds no finished run yet")
+            out.extend(stored)
             continue
         inner = sorted(q for q in p.iterdir() if q.is_dir() and (q / CONFIG_FILE).is_file())
         if not inner:

@@ -10,7 +10,11 @@ DESCRIPTION = (
     "--cpus-per-run / --gpus-per-run) into OUT/<algo>-<terrain>-s<seed>/. A local Ray is "
     "started unless --address names a cluster. A failed run is recorded (status.json "
     "failed, error.txt) and the others go on; re-running the command skips finished runs "
-    "and resumes interrupted or failed ones. Then: htssac compare OUT --out REPORT_DIR."
+    "and resumes interrupted or failed ones. Then: htssac compare OUT --out REPORT_DIR. "
+    "With --store DIR (a results store kept in git, e.g. docs/experiments/<campaign>) each "
+    "finished run's small results go to DIR/runs/<run>/, runs already there are skipped "
+    "even on a fresh machine, partial ones are redone, and DIR/report/ is rebuilt from "
+    "every stored run; a finished campaign trains nothing and needs no Ray."
 )
 
 
@@ -20,7 +24,17 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--terrains", default="flat", help="comma list of training terrains, or all"
     )
-    parser.add_argument("--out", required=True, help="sweep folder")
+    parser.add_argument("--out", required=True, help="sweep folder (the run folders, checkpoints)")
+    parser.add_argument(
+        "--store",
+        default=argparse.SUPPRESS,
+        help="results store: keep each finished run's small results in STORE/runs/<run>/",
+    )
+    parser.add_argument(
+        "--tag",
+        default="",
+        help="variant name appended to the run names and report labels, e.g. h512",
+    )
     parser.add_argument("--total-steps", type=int, default=argparse.SUPPRESS, help="steps per run")
     parser.add_argument(
         "--config", default=argparse.SUPPRESS, help="TOML training config (base of every run)"
@@ -85,6 +99,7 @@ def run(args: argparse.Namespace) -> int:
         layout=getattr(args, "layout", None),
         overrides=overrides,
         cpus_per_run=args.cpus_per_run,
+        tag=args.tag,
     )
     evaluate = None
     if getattr(args, "eval_terrains", None):
@@ -104,5 +119,6 @@ def run(args: argparse.Namespace) -> int:
         gpus_per_run=args.gpus_per_run,
         evaluate=evaluate,
         ship_code=args.ship_code,
+        store=getattr(args, "store", None),
     )
     return 1 if summary["counts"].get("failed") else 0

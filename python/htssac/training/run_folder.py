@@ -7,6 +7,7 @@
     RUN/status.json    running|finished|failed    RUN/replay.npz    the buffer, at the end
     RUN/checkpoints/latest.pt (+ buffer-<step>.npz) the last checkpoint
     RUN/eval/          htssac evaluate's output   RUN/.lock         held while training
+    RUN/run.json       a sweep's name for the run (algo, terrain, seed, tag)
 
 Torch-free (the checkpoint file itself is :mod:`.checkpoint`'s), so reports and sweeps
 can read run folders without importing the trainer.
@@ -34,12 +35,30 @@ CHECKPOINT_DIR = "checkpoints"
 LATEST = "latest.pt"
 EVAL_DIR = "eval"
 LOCK_FILE = ".lock"
+RUN_SPEC_FILE = "run.json"
+
+RESULT_FILES = (
+    CONFIG_FILE, LAYOUT_FILE, METRICS_FILE, RUN_SPEC_FILE,
+    f"{EVAL_DIR}/*.csv", f"{EVAL_DIR}/*.json", f"{EVAL_DIR}/*.md", f"{EVAL_DIR}/*/trace_ep*.npz",
+    STATUS_FILE,
+)  # fmt: skip
+"""Glob patterns of a run's small results, the status last: what a results store keeps
+(no checkpoint, buffer, TensorBoard log or figure; every figure is rebuilt from these)."""
 
 FIXED_ON_RESUME = (
     "algo", "env_id", "terrain", "env_options", "encoder", "hidden_sizes", "history", "seed",
     "critic_layer_norm",
 )  # fmt: skip
 """What a resumed run must keep: its environment (and world seed) and its networks."""
+
+
+def result_files(run_dir: Path) -> list[Path]:
+    """The run's small results (:data:`RESULT_FILES`), relative to ``run_dir``, status last."""
+    run_dir = Path(run_dir)
+    found: list[Path] = []
+    for pattern in RESULT_FILES:
+        found.extend(sorted(p.relative_to(run_dir) for p in run_dir.glob(pattern) if p.is_file()))
+    return found
 
 
 def latest_checkpoint(run_dir: Path) -> Path:

@@ -1,0 +1,160 @@
+"""A results store: the small results of a campaign's finished runs, kept under git.
+
+A machine here may be replaced between working days, taking its run folders (and their
+checkpoints) with it.  A store keeps what outlives it::
+
+    STORE/runs/<run>/   config.json, layout.json, metrics.csv, run.json, eval/*.csv|json|md,
+                        eval/<terrain>/trace_ep*.npz, status.json (RESULT_FILES)
+    STORE/report/       htssac compare's report, rebuilt from STORE/runs/
+
+The rule, one place:
+
+* a stored run whose ``status.json`` says ``finished`` (and, when the campaign evaluates,
+  that holds ``eval/summary.csv``) is **done**: a sweep skips it and trains nothing;
+* a stored run without that (results but no final status: a copy that was cut short, or
+  files put there by hand) is **partial**: it is discarded and redone;
+* a done run must have been trained with the campaign's settings; one that differs is an
+  error that names the settings (a store never mixes two budgets under one name).
+
+Runs are published whole: the files are copied into a hidden folder beside the run, the
+status last, and the folder is then renamed into place, so a kill leaves the old run or
+the new one, never half of one.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+from typing import Any
+
+from .training.run_folder import (
+    CONFIG_FILE,
+    EVAL_DIR,
+    LAYOUT_FILE,
+    read_state,
+    result_files,
+)
+
+RUNS_DIR = "runs"
+REPORT_DIR = "report"
+
+MACHINE_SETTINGS = ("progress", "device", "torch_threads", "layout")
+"""Config fields that may differ between the machines that finish one campaign (the
+layout is compared by its content, not its path)."""
+
+_EVAL_SUMMARY = Path(EVAL_DIR) / "summary.csv"
+
+
+def is_store(path: str | os.PathLike[str]) -> bool:
+    """Whether ``path`` is a results store (it holds ``runs/`` and is no run itself)."""
+    path = Path(path)
+    return (path / RUNS_DIR).is_dir() and not (path / CONFIG_FILE).is_file()
+
+
+class ResultsStore:
+    """The store rooted at ``root`` (created on the first publish)."""
+
+    def __init__(self, root: str | os.PathLike[str]) -> None:
+        self.root = Path(root)
+        if self.root.exists() and not self.root.is_dir():
+            raise ValueError(f"results store {self.root} exists and is not a folder")
+        if (self.root / CONFIG_FILE).is_file():
+            raise ValueError(f"{self.root} is a run folder, not a results store")
+
+    @property
+    def runs_dir(self) -> Path:
+        return self.root / RUNS_DIR
+
+    @property
+    def report_dir(self) -> Path:
+        return self.root / REPORT_DIR
+
+    def run_path(self, name: str) -> Path:
+        """Where run ``name``'s results live (whether or not they are there)."""
+        if not name or name.startswith(".") or "/" in name or os.sep in name:
+            raise ValueError(f"bad run name {name!r} for a results store")
+        return self.runs_dir / name
+
+    # ----- the rule ---------------------------------------------------------------------
+    def state(self, name: str, evaluated: bool = False) -> str:
+        """``"done"``, ``"partial"`` (to be redone) or ``"absent"``; see the module doc."""
+        path = self.run_path(name)
+        if not path.is_dir():
+            return "absent"
+        finished = read_state(path) == "finished"
+        if finished and (not evaluated or (path / _EVAL_SUMMARY).is_file()):
+            return "done"
+        return "partial"
+
+    def check_matches(self, name: str, config: Any) -> None:
+        """Refuse a done run trained with other settings than ``config`` (a TrainConfig)."""
+        path = self.run_path(name)
+        try:
+            stored = json.loads((path / CONFIG_FILE).read_text())
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"stored run {path} has no readable {CONFIG_FILE}: {exc}") from None
+        wanted = config.to_dict()
+        differ = sorted(
+            key
+            for key in set(stored) | set(wanted)
+            if key not in MACHINE_SETTINGS
+            and _canonical(stored.get(key)) != _canonical(wanted.get(key))
+        )
+        if getattr(config, "layout", None) and not _same_layout(path / LAYOUT_FILE, config.layout):
+            differ.append("layout (content)")
+        if differ:
+            raise ValueError(
+                f"stored run {path} was trained with other settings ({', '.join(differ)}) "
+                "than this campaign asks; use another store or remove that run"
+            )
+
+    def discard(self, name: str) -> None:
+        """Remove a run's stored results (and any copy of it left half done)."""
+        shutil.rmtree(self.run_path(name), ignore_errors=True)
+        for leftover in self.runs_dir.glob(f".{name}.*"):
+            shutil.rmtree(leftover, ignore_errors=True)
+
+    # ----- writing and reading ------------------------------------------------------------
+    def publish(self, name: str, run_dir: str | os.PathLike[str]) -> Path:
+        """Copy the small results of the finished run in ``run_dir`` into the store as
+        ``name``, replacing what was stored under that name."""
+        src, dest = Path(run_dir), self.run_path(name)
+        if read_state(src) != "finished":
+            raise ValueError(f"only a finished run can be stored; {src} is not finished")
+        self.runs_dir.mkdir(parents=True, exist_ok=True)
+        tmp, old = self.runs_dir / f".{name}.publishing", self.runs_dir / f".{name}.replaced"
+        for leftover in (tmp, old):
+            shutil.rmtree(leftover, ignore_errors=True)
+        tmp.mkdir()
+        for rel in result_files(src):  # status.json comes last
+            (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src / rel, tmp / rel)
+        if dest.exists():
+            os.replace(dest, old)
+        os.replace(tmp, dest)
+        shutil.rmtree(old, ignore_errors=True)
+        return dest
+
+    def run_dirs(self) -> list[Path]:
+        """The stored runs that are done (sorted by name): what reports are built from."""
+        if not self.runs_dir.is_dir():
+            return []
+        return [
+            p
+            for p in sorted(self.runs_dir.iterdir())
+            if p.is_dir() and not p.name.startswith(".") and self.state(p.name) == "done"
+        ]
+
+
+def _canonical(value: Any) -> Any:
+    """JSON's view of a value (tuples are lists), so a stored and a planned config compare."""
+    return json.loads(json.dumps(value))
+
+
+def _same_layout(stored: Path, planned: str | os.PathLike[str]) -> bool:
+    try:
+        return json.loads(stored.read_text()) == json.loads(Path(planned).read_text())
+    except (OSError, ValueError):
+        return False

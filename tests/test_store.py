@@ -1,0 +1,147 @@
+"""The results store: what it keeps, its skip/redo rule, and a campaign across machines."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import pytest
+
+from htssac.store import ResultsStore, is_store
+from htssac.training import TrainConfig
+from htssac.training.run_folder import write_status
+
+
+def _config(**over) -> TrainConfig:
+    base = TrainConfig(
+        env_id="Pendulum-v1",
+        total_steps=120,
+        steps_per_epoch=60,
+        hidden_sizes=(8, 8),
+        batch_size=16,
+        start_steps=60,
+        update_after=60,
+        update_every=30,
+        eval_episodes=1,
+        eval_steps=20,
+        save_replay=False,
+        progress=False,
+    )
+    return base.with_overrides(over, from_text=False)
+
+
+def _fake_run(path, config=None, state="finished", evaluated=True):
+    """A run folder as training leaves it, checkpoint and TensorBoard log included."""
+    config = config or _config()
+    (path / "checkpoints").mkdir(parents=True)
+    (path / "checkpoints" / "latest.pt").write_bytes(b"weights")
+    (path / "checkpoints" / "buffer-000000000120.npz").write_bytes(b"buffer")
+    (path / "tensorboard").mkdir()
+    (path / "tensorboard" / "events.out").write_bytes(b"tb")
+    config.to_json(path / "config.json")
+    (path / "metrics.csv").write_text("step,eval_return\n60,-900\n120,-700\n")
+    if evaluated:
+        (path / "eval" / "flat").mkdir(parents=True)
+        (path / "eval" / "summary.csv").write_text("terrain,speed_mean\nflat,0.5\n")
+        (path / "eval" / "flat" / "trace_ep0.npz").write_bytes(b"trace")
+        (path / "eval" / "flat" / "speed.png").write_bytes(b"png")
+    write_status(path, state, 120, 120)
+    return path
+
+
+def test_publish_keeps_the_small_results_only(tmp_path):
+    run = _fake_run(tmp_path / "work" / "sac-flat-s0")
+    store = ResultsStore(tmp_path / "store")
+    assert store.state("sac-flat-s0") == "absent" and store.run_dirs() == []
+    dest = store.publish("sac-flat-s0", run)
+    kept = sorted(str(p.relative_to(dest)) for p in dest.rglob("*") if p.is_file())
+    assert kept == [
+        "config.json",
+        "eval/flat/trace_ep0.npz",
+        "eval/summary.csv",
+        "metrics.csv",
+        "status.json",
+    ]
+    assert store.state("sac-flat-s0", evaluated=True) == "done"
+    assert store.run_dirs() == [dest] and is_store(store.root)
+    # publishing again replaces the stored run whole, leaving nothing hidden behind
+    (run / "metrics.csv").write_text("step,eval_return\n120,-100\n")
+    store.publish("sac-flat-s0", run)
+    assert "-100" in (dest / "metrics.csv").read_text()
+    assert [p.name for p in store.runs_dir.iterdir()] == ["sac-flat-s0"]
+
+
+def test_partial_runs_are_redone_and_unfinished_runs_never_stored(tmp_path):
+    store = ResultsStore(tmp_path / "store")
+    run = _fake_run(tmp_path / "work" / "a", state="running")
+    with pytest.raises(ValueError, match="not finished"):
+        store.publish("a", run)
+    assert not store.run_path("a").exists()
+    # results without a final status (a copy cut short, files put there by hand)
+    half = store.run_path("b")
+    half.mkdir(parents=True)
+    (half / "metrics.csv").write_text("step\n60\n")
+    assert store.state("b") == "partial" and store.run_dirs() == []
+    # finished, but the campaign evaluates and the evaluation is missing
+    store.publish("c", _fake_run(tmp_path / "work" / "c", evaluated=False))
+    assert store.state("c") == "done" and store.state("c", evaluated=True) == "partial"
+    store.discard("b")
+    assert store.state("b") == "absent"
+    for bad in ("", ".hidden", "a/b"):
+        with pytest.raises(ValueError, match="bad run name"):
+            store.run_path(bad)
+    with pytest.raises(ValueError, match="is a run folder"):
+        ResultsStore(run)
+
+
+def test_a_stored_run_must_match_the_campaign_settings(tmp_path):
+    store = ResultsStore(tmp_path / "store")
+    store.publish("r", _fake_run(tmp_path / "work" / "r"))
+    store.check_matches("r", _config())
+    store.check_matches("r", _config(device="cpu", progress=True, torch_threads=4))
+    with pytest.raises(ValueError, match=r"other settings \(gamma, total_steps\)"):
+        store.check_matches("r", _config(total_steps=240, gamma=0.9))
+
+
+def test_a_campaign_of_two_tiny_runs_across_machines(tmp_path, monkeypatch):
+    """Train two runs into a store; a fresh machine (empty run folder) trains nothing and
+    needs no Ray; a half-written stored run is redone; the report is rebuilt from the
+    store, and compare reads the store."""
+    pytest.importorskip("ray")
+    from htssac import cli
+    from htssac.sweep import plan_runs, run_sweep
+
+    store = tmp_path / "docs" / "experiments" / "tiny"
+    specs = plan_runs("sac", "0,1", "flat", base_config=_config(), tag="h8")
+    assert [s.name for s in specs] == ["sac-flat-s0-h8", "sac-flat-s1-h8"]
+    first = run_sweep(tmp_path / "machine1", specs, num_cpus=2, store=store, log=None)
+    assert first["counts"] == {"trained": 2}
+    for name in ("sac-flat-s0-h8", "sac-flat-s1-h8"):
+        run = store / "runs" / name
+        assert json.loads((run / "status.json").read_text())["state"] == "finished"
+        assert json.loads((run / "run.json").read_text())["tag"] == "h8"
+        assert not (run / "checkpoints").exists()
+    report = (store / "report" / "report.md").read_text()
+    assert "SAC h8" in report and "sac-flat-s1-h8" in report
+
+    # another machine, another day: nothing to train, so Ray is never imported
+    monkeypatch.setitem(sys.modules, "ray", None)
+    again = run_sweep(tmp_path / "machine2", specs, num_cpus=2, store=store, log=None)
+    assert again["counts"] == {"stored": 2}
+    assert not (tmp_path / "machine2" / "sac-flat-s0-h8").exists()
+    monkeypatch.delitem(sys.modules, "ray")
+
+    # a half-written stored run (results, no final status) is redone
+    (store / "runs" / "sac-flat-s1-h8" / "status.json").unlink()
+    third = run_sweep(tmp_path / "machine3", specs, num_cpus=2, store=store, log=None)
+    outcome = {r["run"]: r["outcome"] for r in third["runs"]}
+    assert outcome == {"sac-flat-s0-h8": "stored", "sac-flat-s1-h8": "trained"}
+    assert ResultsStore(store).state("sac-flat-s1-h8") == "done"
+
+    # the same campaign with another budget is refused before anything trains
+    longer = plan_runs("sac", "0", "flat", base_config=_config(total_steps=180), tag="h8")
+    with pytest.raises(ValueError, match="total_steps"):
+        run_sweep(tmp_path / "machine4", longer, store=store, log=None)
+
+    assert cli.main(["compare", str(store), "--out", str(tmp_path / "rep")]) == 0
+    assert "sac-flat-s0-h8" in (tmp_path / "rep" / "report.md").read_text()
