@@ -1,9 +1,9 @@
 //! Loading tables of time series from disk: CSV, `.npy`, generic `.npz` and the replay
 //! `.npz` written by htssac runs.
 //!
-//! Every loader produces a [`Table`]: named `f64` columns of equal length. The readers are
-//! written for this crate (a small `.npy` header parser, `.npz` through the `zip` crate,
-//! CSV through the `csv` crate) and turn every malformed input into
+//! Every loader produces a [`Table`]: named `f64` columns of equal length. The formats are
+//! read by maintained crates (`.npy` by `npyz`, the `.npz` archive by `zip`, CSV by `csv`);
+//! this module turns their output into tables and every malformed input into
 //! [`KnnmiError::Input`], never a panic.
 //!
 //! Supported inputs, chosen by the file extension:
@@ -317,7 +317,7 @@ pub fn parse_csv(bytes: &[u8]) -> Result<Table, KnnmiError> {
                 let what = if cell.is_empty() {
                     "an empty cell".to_string()
                 } else {
-                    format!("'{}' is not a number", shorten(cell))
+                    format!("'{}' is not a number", shorten(cell, 40))
                 };
                 KnnmiError::Input(format!(
                     "line {line}, column {} ('{}'): {what}",
@@ -367,12 +367,12 @@ fn parse_number(cell: &str) -> Option<f64> {
     }
 }
 
-fn shorten(s: &str) -> String {
-    const MAX: usize = 40;
-    if s.chars().count() <= MAX {
+/// `s`, cut after `max` characters (for messages).
+fn shorten(s: &str, max: usize) -> String {
+    if s.chars().count() <= max {
         s.to_string()
     } else {
-        let head: String = s.chars().take(MAX).collect();
+        let head: String = s.chars().take(max).collect();
         format!("{head}...")
     }
 }
@@ -385,7 +385,8 @@ fn shorten(s: &str) -> String {
 pub enum NpyData {
     /// Any numeric or boolean dtype, converted to `f64`, in C (row-major) order.
     Numeric(Vec<f64>),
-    /// A fixed-width string dtype (`U` or `S`), trailing NULs stripped, in C order.
+    /// A fixed-width string dtype (`U` or `S`, not zero-width), trailing NULs stripped, in
+    /// C order.
     Text(Vec<String>),
 }
 
@@ -400,311 +401,170 @@ pub struct NpyArray {
     pub data: NpyData,
 }
 
+/// The element types a table can be made of, named after their numpy codes.
 #[derive(Debug, Clone, Copy)]
-enum Scalar {
-    Float,
-    Int,
-    Uint,
+enum Element {
+    F8,
+    F4,
+    F2,
+    I8,
+    I4,
+    I2,
+    I1,
+    U8,
+    U4,
+    U2,
+    U1,
     Bool,
     Unicode,
     Bytes,
 }
 
-/// Parses the bytes of a `.npy` file (format versions 1, 2 and 3).
+/// Parses the bytes of a `.npy` file (format versions 1, 2 and 3) with `npyz`.
+///
+/// `npyz` reads the format; what is checked here first is what it would otherwise
+/// mishandle on hostile input (see [`npy_header_text`] and [`check_header`]) and what
+/// needs a message of its own.
 pub fn parse_npy(bytes: &[u8]) -> Result<NpyArray, KnnmiError> {
-    const MAGIC: &[u8] = b"\x93NUMPY";
-    if bytes.len() < 10 || &bytes[..6] != MAGIC {
+    let (text, data_start) = npy_header_text(bytes)?;
+    let descr = check_header(text)?;
+    let element = element(&descr)?;
+    let npy = npyz::NpyFile::new(bytes).map_err(|e| malformed(&e.to_string(), text))?;
+    let too_large = || KnnmiError::Input("the .npy shape is too large".into());
+    let shape = npy
+        .shape()
+        .iter()
+        .map(|&d| usize::try_from(d).map_err(|_| too_large()))
+        .collect::<Result<Vec<_>, _>>()?;
+    let count = usize::try_from(npy.len()).map_err(|_| too_large())?;
+    let needed = npy
+        .dtype()
+        .num_bytes()
+        .and_then(|size| size.checked_mul(count))
+        .ok_or_else(too_large)?;
+    let found = bytes.len() - data_start;
+    // Checked before reading so that a shape the file cannot hold allocates nothing.
+    if found < needed {
+        return Err(KnnmiError::Input(format!(
+            "truncated .npy data: shape {shape:?} of '{descr}' needs {needed} bytes, found {found}"
+        )));
+    }
+    let fortran = npy.order() == npyz::Order::Fortran && shape.len() > 1;
+    let strides = npy.strides().to_vec();
+    let num = NpyData::Numeric;
+    let data = match element {
+        Element::F8 => elements(npy, count, |x: f64| x).map(num),
+        Element::F4 => elements(npy, count, |x: f32| x.into()).map(num),
+        Element::F2 => elements(npy, count, |x: npyz::half::f16| x.to_f64()).map(num),
+        Element::I8 => elements(npy, count, |x: i64| x as f64).map(num),
+        Element::I4 => elements(npy, count, |x: i32| x.into()).map(num),
+        Element::I2 => elements(npy, count, |x: i16| x.into()).map(num),
+        Element::I1 => elements(npy, count, |x: i8| x.into()).map(num),
+        Element::U8 => elements(npy, count, |x: u64| x as f64).map(num),
+        Element::U4 => elements(npy, count, |x: u32| x.into()).map(num),
+        Element::U2 => elements(npy, count, |x: u16| x.into()).map(num),
+        Element::U1 => elements(npy, count, |x: u8| x.into()).map(num),
+        Element::Bool => elements(npy, count, |x: bool| f64::from(u8::from(x))).map(num),
+        Element::Unicode => elements(npy, count, |s: String| s).map(NpyData::Text),
+        // Byte strings need not be UTF-8; a stray byte should not cost the whole column.
+        Element::Bytes => elements(npy, count, |b: Vec<u8>| {
+            String::from_utf8_lossy(&b).into_owned()
+        })
+        .map(NpyData::Text),
+    }
+    .map_err(|e| {
+        KnnmiError::Input(format!(
+            "the .npy data cannot be read as dtype '{descr}': {e}"
+        ))
+    })?;
+    let data = match data {
+        NpyData::Numeric(v) if fortran => NpyData::Numeric(c_order(&v, &shape, &strides)),
+        NpyData::Text(v) if fortran => NpyData::Text(c_order(&v, &shape, &strides)),
+        data => data,
+    };
+    Ok(NpyArray { shape, descr, data })
+}
+
+/// Reads the `count` elements of `npy` as `T`, converted by `convert`.
+fn elements<T: npyz::Deserialize, V>(
+    npy: npyz::NpyFile<&[u8]>,
+    count: usize,
+    convert: impl Fn(T) -> V,
+) -> std::io::Result<Vec<V>> {
+    let reader = npy
+        .data::<T>()
+        .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, e))?;
+    let mut out = Vec::with_capacity(count);
+    for x in reader {
+        out.push(convert(x?));
+    }
+    Ok(out)
+}
+
+/// The header text of a `.npy` file and the offset of its data.
+///
+/// Located here because `npyz` allocates a buffer of the declared header length before it
+/// reads it: a corrupt length (up to 4 GiB) must be refused before that.
+fn npy_header_text(bytes: &[u8]) -> Result<(&str, usize), KnnmiError> {
+    if bytes.len() < 10 || !bytes.starts_with(b"\x93NUMPY") {
         return Err(KnnmiError::Input(
             "not a .npy file (the magic string \\x93NUMPY is missing)".into(),
         ));
     }
-    let major = bytes[6];
-    let (header_len, start): (usize, usize) = match major {
-        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
-        2 | 3 => {
-            if bytes.len() < 12 {
-                return Err(KnnmiError::Input("truncated .npy header".into()));
-            }
-            (
-                u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
-                12,
-            )
-        }
-        v => {
+    let truncated = || KnnmiError::Input("truncated .npy header".into());
+    let (header_len, start): (usize, usize) = match (bytes[6], bytes[7]) {
+        (1, 0) => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
+        (2 | 3, 0) => match bytes.get(8..12) {
+            Some(&[a, b, c, d]) => (u32::from_le_bytes([a, b, c, d]) as usize, 12),
+            _ => return Err(truncated()),
+        },
+        (major, minor) => {
             return Err(KnnmiError::Input(format!(
-                "unsupported .npy format version {v}.{} (expected 1, 2 or 3)",
-                bytes[7]
+                "unsupported .npy format version {major}.{minor} (expected 1.0, 2.0 or 3.0)"
             )))
         }
     };
     let end = start
         .checked_add(header_len)
         .filter(|&e| e <= bytes.len())
-        .ok_or_else(|| KnnmiError::Input("truncated .npy header".into()))?;
-    let header = std::str::from_utf8(&bytes[start..end])
+        .ok_or_else(truncated)?;
+    let text = std::str::from_utf8(&bytes[start..end])
         .map_err(|_| KnnmiError::Input("the .npy header is not valid text".into()))?;
-    let header = parse_header(header)?;
-    let payload = &bytes[end..];
-
-    let (little, scalar, size) = parse_descr(&header.descr)?;
-    let count = header
-        .shape
-        .iter()
-        .try_fold(1usize, |acc, &d| acc.checked_mul(d))
-        .ok_or_else(|| KnnmiError::Input("the .npy shape is too large".into()))?;
-    let needed = count
-        .checked_mul(size)
-        .ok_or_else(|| KnnmiError::Input("the .npy shape is too large".into()))?;
-    if payload.len() < needed {
-        return Err(KnnmiError::Input(format!(
-            "truncated .npy data: shape {:?} of '{}' needs {needed} bytes, found {}",
-            header.shape,
-            header.descr,
-            payload.len()
-        )));
-    }
-    let payload = &payload[..needed];
-    let mut data = match scalar {
-        Scalar::Unicode | Scalar::Bytes => {
-            NpyData::Text(decode_text(payload, scalar, size, little)?)
-        }
-        _ => NpyData::Numeric(decode_numeric(payload, scalar, size, little)?),
-    };
-    if header.fortran_order && header.shape.len() > 1 {
-        data = fortran_to_c(data, &header.shape);
-    }
-    Ok(NpyArray {
-        shape: header.shape,
-        descr: header.descr,
-        data,
-    })
+    Ok((text, end))
 }
 
-fn parse_descr(descr: &str) -> Result<(bool, Scalar, usize), KnnmiError> {
-    let bad = || {
-        KnnmiError::Input(format!(
-            "unsupported .npy dtype '{descr}' (expected a number, bool or fixed-width string dtype)"
-        ))
-    };
-    let mut chars = descr.chars();
-    let order = chars.next().ok_or_else(bad)?;
-    let (little, rest) = match order {
-        '<' | '|' | '=' => (true, chars.as_str()),
-        '>' => (false, chars.as_str()),
-        _ => (cfg!(target_endian = "little"), descr),
-    };
-    let little = if order == '=' {
-        cfg!(target_endian = "little")
-    } else {
-        little
-    };
-    let mut rc = rest.chars();
-    let code = rc.next().ok_or_else(bad)?;
-    let size_str = rc.as_str();
-    if code == 'O' {
-        return Err(KnnmiError::Input(format!(
-            "object arrays (dtype '{descr}', pickled Python objects) are not supported; \
-             save numbers, or strings with a fixed-width dtype such as '<U32'"
-        )));
-    }
-    let size: usize = size_str.parse().map_err(|_| bad())?;
-    let scalar = match (code, size) {
-        ('f', 2 | 4 | 8) => Scalar::Float,
-        ('i', 1 | 2 | 4 | 8) => Scalar::Int,
-        ('u', 1 | 2 | 4 | 8) => Scalar::Uint,
-        ('b', 1) => Scalar::Bool,
-        ('U', _) => Scalar::Unicode,
-        ('S', _) | ('a', _) => Scalar::Bytes,
-        _ => return Err(bad()),
-    };
-    let size = if matches!(scalar, Scalar::Unicode) {
-        size.checked_mul(4).ok_or_else(bad)?
-    } else {
-        size
-    };
-    Ok((little, scalar, size))
+fn malformed(why: &str, text: &str) -> KnnmiError {
+    KnnmiError::Input(format!(
+        "malformed .npy header ({why}): {}",
+        shorten(text.trim(), 200)
+    ))
 }
 
-fn decode_numeric(
-    payload: &[u8],
-    scalar: Scalar,
-    size: usize,
-    little: bool,
-) -> Result<Vec<f64>, KnnmiError> {
-    if size == 0 {
-        return Ok(Vec::new());
-    }
-    let mut out = Vec::with_capacity(payload.len() / size);
-    for chunk in payload.chunks_exact(size) {
-        let mut buf = [0u8; 8];
-        if little {
-            buf[..size].copy_from_slice(chunk);
-        } else {
-            for (k, b) in chunk.iter().rev().enumerate() {
-                buf[k] = *b;
-            }
-        }
-        // `buf` now holds the value in little-endian order in its first `size` bytes.
-        let v = match (scalar, size) {
-            (Scalar::Float, 8) => f64::from_le_bytes(buf),
-            (Scalar::Float, 4) => f32::from_le_bytes([buf[0], buf[1], buf[2], buf[3]]) as f64,
-            (Scalar::Float, 2) => half_to_f64(u16::from_le_bytes([buf[0], buf[1]])),
-            (Scalar::Int, 1) => buf[0] as i8 as f64,
-            (Scalar::Int, 2) => i16::from_le_bytes([buf[0], buf[1]]) as f64,
-            (Scalar::Int, 4) => i32::from_le_bytes([buf[0], buf[1], buf[2], buf[3]]) as f64,
-            (Scalar::Int, 8) => i64::from_le_bytes(buf) as f64,
-            (Scalar::Uint, 1) => buf[0] as f64,
-            (Scalar::Uint, 2) => u16::from_le_bytes([buf[0], buf[1]]) as f64,
-            (Scalar::Uint, 4) => u32::from_le_bytes([buf[0], buf[1], buf[2], buf[3]]) as f64,
-            (Scalar::Uint, 8) => u64::from_le_bytes(buf) as f64,
-            (Scalar::Bool, 1) => {
-                if buf[0] != 0 {
-                    1.0
-                } else {
-                    0.0
-                }
-            }
-            _ => {
-                return Err(KnnmiError::Input(format!(
-                    "unsupported .npy element size {size}"
-                )))
-            }
-        };
-        out.push(v);
-    }
-    Ok(out)
-}
-
-/// IEEE 754 half precision to `f64`.
-fn half_to_f64(h: u16) -> f64 {
-    let sign = if h & 0x8000 != 0 { -1.0 } else { 1.0 };
-    let exp = ((h >> 10) & 0x1f) as i32;
-    let frac = (h & 0x3ff) as f64;
-    match exp {
-        0 => sign * frac * 2f64.powi(-24),
-        31 => {
-            if frac == 0.0 {
-                sign * f64::INFINITY
-            } else {
-                f64::NAN
-            }
-        }
-        e => sign * (1.0 + frac / 1024.0) * 2f64.powi(e - 15),
-    }
-}
-
-fn decode_text(
-    payload: &[u8],
-    scalar: Scalar,
-    size: usize,
-    little: bool,
-) -> Result<Vec<String>, KnnmiError> {
-    if size == 0 {
-        // A zero-width string dtype: every element is the empty string.
-        return Ok(Vec::new());
-    }
-    payload
-        .chunks_exact(size)
-        .map(|chunk| match scalar {
-            Scalar::Unicode => {
-                let mut s = String::new();
-                for c in chunk.chunks_exact(4) {
-                    let code = if little {
-                        u32::from_le_bytes([c[0], c[1], c[2], c[3]])
-                    } else {
-                        u32::from_be_bytes([c[0], c[1], c[2], c[3]])
-                    };
-                    let ch = char::from_u32(code).ok_or_else(|| {
-                        KnnmiError::Input(format!("invalid character U+{code:X} in a string array"))
-                    })?;
-                    s.push(ch);
-                }
-                Ok(s.trim_end_matches('\0').to_string())
-            }
-            _ => {
-                let end = chunk.iter().rposition(|&b| b != 0).map_or(0, |p| p + 1);
-                Ok(String::from_utf8_lossy(&chunk[..end]).into_owned())
-            }
-        })
-        .collect()
-}
-
-/// Reorders Fortran-order (column-major) elements into C order.
-fn fortran_to_c(data: NpyData, shape: &[usize]) -> NpyData {
-    fn reorder<T: Clone>(v: Vec<T>, shape: &[usize]) -> Vec<T> {
-        let n = v.len();
-        if n == 0 {
-            return v;
-        }
-        // Strides of the Fortran layout, in elements.
-        let mut fstride = vec![1usize; shape.len()];
-        for k in 1..shape.len() {
-            fstride[k] = fstride[k - 1] * shape[k - 1];
-        }
-        let mut out = Vec::with_capacity(n);
-        let mut idx = vec![0usize; shape.len()];
-        for _ in 0..n {
-            let off: usize = idx.iter().zip(&fstride).map(|(i, s)| i * s).sum();
-            out.push(v[off].clone());
-            // Advance the C-order multi-index (last axis fastest).
-            for k in (0..shape.len()).rev() {
-                idx[k] += 1;
-                if idx[k] < shape[k] {
-                    break;
-                }
-                idx[k] = 0;
-            }
-        }
-        out
-    }
-    match data {
-        NpyData::Numeric(v) => NpyData::Numeric(reorder(v, shape)),
-        NpyData::Text(v) => NpyData::Text(reorder(v, shape)),
-    }
-}
-
-struct Header {
-    descr: String,
-    fortran_order: bool,
-    shape: Vec<usize>,
-}
-
-/// A value of the Python-literal header dictionary.
-#[derive(Debug, Clone)]
-enum Lit {
-    Str(String),
-    Int(i64),
-    Bool(bool),
-    None,
-    Seq(Vec<Lit>),
-    Dict(Vec<(Lit, Lit)>),
-}
-
-fn parse_header(text: &str) -> Result<Header, KnnmiError> {
-    let bad =
-        |why: &str| KnnmiError::Input(format!("malformed .npy header ({why}): {}", text.trim()));
-    let mut p = LitParser {
-        s: text.as_bytes(),
-        pos: 0,
-        depth: 0,
-    };
-    let lit = p.value().map_err(|w| bad(&w))?;
-    p.skip_ws();
-    if p.pos != p.s.len() {
-        return Err(bad("trailing characters"));
-    }
-    let Lit::Dict(entries) = lit else {
+/// Checks the header dictionary where `npyz` would panic or give a vague message, and
+/// returns its `descr` string.
+///
+/// The dictionary is parsed with `py_literal`, the parser `npyz` itself uses, so both see
+/// the same keys (the last of a repeated key counts, as in Python).
+fn check_header(text: &str) -> Result<String, KnnmiError> {
+    use py_literal::Value;
+    let bad = |why: &str| malformed(why, text);
+    // pest's message spans several lines and repeats the header, which `bad` quotes already.
+    let value: Value = text
+        .trim()
+        .parse()
+        .map_err(|_| bad("not a Python literal"))?;
+    let Value::Dict(entries) = value else {
         return Err(bad("not a dictionary"));
     };
-    let get = |key: &str| {
-        entries.iter().find_map(|(k, v)| match k {
-            Lit::Str(s) if s == key => Some(v.clone()),
-            _ => None,
-        })
+    let all = |key: &'static str| {
+        entries
+            .iter()
+            .filter(move |(k, _)| matches!(k, Value::String(s) if s == key))
+            .map(|(_, v)| v)
     };
-    let descr = match get("descr") {
-        Some(Lit::Str(s)) => s,
-        Some(Lit::Seq(_)) => {
+    let descr = match all("descr").next_back() {
+        Some(Value::String(s)) => s.clone(),
+        Some(Value::List(_)) => {
             return Err(KnnmiError::Input(
                 "structured .npy dtypes (record arrays) are not supported; save a plain \
                  numeric array"
@@ -713,165 +573,97 @@ fn parse_header(text: &str) -> Result<Header, KnnmiError> {
         }
         _ => return Err(bad("no 'descr' string")),
     };
-    let fortran_order = match get("fortran_order") {
-        Some(Lit::Bool(b)) => b,
-        Some(Lit::Int(i)) => i != 0,
-        None => false,
-        _ => return Err(bad("'fortran_order' is not a boolean")),
+    // npyz multiplies the dimensions (for the length and the strides) without overflow
+    // checks; every product of them fits once the product of the non-zero ones does.
+    for shape in all("shape") {
+        let (Value::Tuple(dims) | Value::List(dims)) = shape else {
+            return Err(bad("no 'shape' tuple"));
+        };
+        let mut product: u64 = 1;
+        for dim in dims {
+            let Value::Integer(dim) = dim else {
+                return Err(bad("'shape' holds a non-integer"));
+            };
+            let dim: u64 = dim
+                .to_string()
+                .parse()
+                .map_err(|_| bad("'shape' holds a negative or huge dimension"))?;
+            if dim != 0 {
+                product = product
+                    .checked_mul(dim)
+                    .ok_or_else(|| KnnmiError::Input("the .npy shape is too large".into()))?;
+            }
+        }
+    }
+    Ok(descr)
+}
+
+/// The element type of a `descr`, or the error that names why a table cannot use it.
+fn element(descr: &str) -> Result<Element, KnnmiError> {
+    use npyz::TypeChar as C;
+    let object = || {
+        KnnmiError::Input(format!(
+            "object arrays (dtype '{descr}', pickled Python objects) are not supported; \
+             save numbers, or strings with a fixed-width dtype such as '<U32'"
+        ))
     };
-    let shape = match get("shape") {
-        Some(Lit::Seq(items)) => items
-            .iter()
-            .map(|it| match it {
-                Lit::Int(i) if *i >= 0 => Ok(*i as usize),
-                _ => Err(bad("'shape' holds a non-integer")),
-            })
-            .collect::<Result<Vec<_>, _>>()?,
-        Some(Lit::Int(i)) if i >= 0 => vec![i as usize],
-        _ => return Err(bad("no 'shape' tuple")),
+    let unsupported = || {
+        KnnmiError::Input(format!(
+            "unsupported .npy dtype '{descr}' (expected a number, bool or fixed-width string dtype)"
+        ))
     };
-    Ok(Header {
-        descr,
-        fortran_order,
-        shape,
+    let ts: npyz::TypeStr = match descr.parse() {
+        Ok(ts) => ts,
+        // Old numpy wrote object arrays as '|O4' or '|O8', which npyz does not parse.
+        Err(_)
+            if descr
+                .trim_start_matches(['<', '>', '|', '='])
+                .starts_with('O') =>
+        {
+            return Err(object())
+        }
+        Err(_) => return Err(unsupported()),
+    };
+    Ok(match (ts.type_char(), ts.size_field()) {
+        (C::Object, _) => return Err(object()),
+        // Zero-width elements take no bytes, so the file size would not bound their count.
+        (C::UnicodeStr | C::ByteStr, 0) => {
+            return Err(KnnmiError::Input(format!(
+                "unsupported .npy dtype '{descr}' (zero-width strings)"
+            )))
+        }
+        (C::Float, 8) => Element::F8,
+        (C::Float, 4) => Element::F4,
+        (C::Float, 2) => Element::F2,
+        (C::Int, 8) => Element::I8,
+        (C::Int, 4) => Element::I4,
+        (C::Int, 2) => Element::I2,
+        (C::Int, 1) => Element::I1,
+        (C::Uint, 8) => Element::U8,
+        (C::Uint, 4) => Element::U4,
+        (C::Uint, 2) => Element::U2,
+        (C::Uint, 1) => Element::U1,
+        (C::Bool, 1) => Element::Bool,
+        (C::UnicodeStr, _) => Element::Unicode,
+        (C::ByteStr, _) => Element::Bytes,
+        _ => return Err(unsupported()),
     })
 }
 
-/// A small recursive-descent parser for the Python literals of a `.npy` header.
-struct LitParser<'a> {
-    s: &'a [u8],
-    pos: usize,
-    depth: usize,
-}
-
-impl LitParser<'_> {
-    fn skip_ws(&mut self) {
-        while self.pos < self.s.len() && self.s[self.pos].is_ascii_whitespace() {
-            self.pos += 1;
-        }
-    }
-
-    fn peek(&mut self) -> Option<u8> {
-        self.skip_ws();
-        self.s.get(self.pos).copied()
-    }
-
-    fn value(&mut self) -> Result<Lit, String> {
-        self.depth += 1;
-        if self.depth > 32 {
-            return Err("nested too deeply".into());
-        }
-        let v = match self.peek() {
-            None => Err("unexpected end".to_string()),
-            Some(b'{') => self.dict(),
-            Some(b'(') => self.seq(b')'),
-            Some(b'[') => self.seq(b']'),
-            Some(q @ (b'\'' | b'"')) => self.string(q),
-            Some(c) if c == b'-' || c == b'+' || c.is_ascii_digit() => self.int(),
-            Some(_) => self.word(),
-        };
-        self.depth -= 1;
-        v
-    }
-
-    fn dict(&mut self) -> Result<Lit, String> {
-        self.pos += 1;
-        let mut entries = Vec::new();
-        loop {
-            if self.peek() == Some(b'}') {
-                self.pos += 1;
-                return Ok(Lit::Dict(entries));
+/// The elements of a Fortran-order array (as stored, first axis fastest) in C order;
+/// `strides` are npyz's element strides of the stored layout.
+fn c_order<T: Clone>(v: &[T], shape: &[usize], strides: &[u64]) -> Vec<T> {
+    // A non-empty array has no zero dimension, so the divisions below are safe.
+    (0..v.len())
+        .map(|mut rest| {
+            let mut at = 0usize;
+            for (&dim, &stride) in shape.iter().zip(strides).rev() {
+                at += (rest % dim) * stride as usize;
+                rest /= dim;
             }
-            let k = self.value()?;
-            if self.peek() != Some(b':') {
-                return Err("expected ':'".into());
-            }
-            self.pos += 1;
-            let v = self.value()?;
-            entries.push((k, v));
-            match self.peek() {
-                Some(b',') => self.pos += 1,
-                Some(b'}') => {}
-                _ => return Err("expected ',' or '}'".into()),
-            }
-        }
-    }
-
-    fn seq(&mut self, close: u8) -> Result<Lit, String> {
-        self.pos += 1;
-        let mut items = Vec::new();
-        loop {
-            if self.peek() == Some(close) {
-                self.pos += 1;
-                return Ok(Lit::Seq(items));
-            }
-            items.push(self.value()?);
-            match self.peek() {
-                Some(b',') => self.pos += 1,
-                Some(c) if c == close => {}
-                _ => return Err("expected ',' or a closing bracket".into()),
-            }
-        }
-    }
-
-    fn string(&mut self, quote: u8) -> Result<Lit, String> {
-        self.pos += 1;
-        let mut out = Vec::new();
-        while let Some(&c) = self.s.get(self.pos) {
-            self.pos += 1;
-            if c == quote {
-                return String::from_utf8(out)
-                    .map(Lit::Str)
-                    .map_err(|_| "invalid text in a string".into());
-            }
-            if c == b'\\' {
-                if let Some(&e) = self.s.get(self.pos) {
-                    self.pos += 1;
-                    out.push(e);
-                    continue;
-                }
-            }
-            out.push(c);
-        }
-        Err("unterminated string".into())
-    }
-
-    fn int(&mut self) -> Result<Lit, String> {
-        let start = self.pos;
-        self.pos += 1;
-        while self
-            .s
-            .get(self.pos)
-            .is_some_and(|c| c.is_ascii_digit() || *c == b'_')
-        {
-            self.pos += 1;
-        }
-        // Python 2 headers may write long integers as `3L`.
-        let text: String = String::from_utf8_lossy(&self.s[start..self.pos]).replace('_', "");
-        if self.s.get(self.pos) == Some(&b'L') {
-            self.pos += 1;
-        }
-        text.parse::<i64>()
-            .map(Lit::Int)
-            .map_err(|_| format!("bad integer '{text}'"))
-    }
-
-    fn word(&mut self) -> Result<Lit, String> {
-        let start = self.pos;
-        while self
-            .s
-            .get(self.pos)
-            .is_some_and(|c| c.is_ascii_alphanumeric() || *c == b'_')
-        {
-            self.pos += 1;
-        }
-        match &self.s[start..self.pos] {
-            b"True" => Ok(Lit::Bool(true)),
-            b"False" => Ok(Lit::Bool(false)),
-            b"None" => Ok(Lit::None),
-            w => Err(format!("unexpected '{}'", String::from_utf8_lossy(w))),
-        }
-    }
+            v[at].clone()
+        })
+        .collect()
 }
 
 fn table_from_npy(a: &NpyArray) -> Result<Table, KnnmiError> {
@@ -883,7 +675,7 @@ fn table_from_npy(a: &NpyArray) -> Result<Table, KnnmiError> {
     };
     let columns = match a.shape.as_slice() {
         [_] => vec![values.clone()],
-        [n, d] => split_c_order(values, *n, *d),
+        [n, d] => split_c_order(values, *n, *d)?,
         s => {
             return Err(KnnmiError::Input(format!(
                 "expected a 1-D or 2-D array, found shape {s:?}"
@@ -898,14 +690,23 @@ fn table_from_npy(a: &NpyArray) -> Result<Table, KnnmiError> {
 }
 
 /// Splits C-order `n × d` values into `d` columns of length `n`.
-fn split_c_order(values: &[f64], n: usize, d: usize) -> Vec<Vec<f64>> {
+///
+/// An array without rows may declare any number of columns in a few header bytes, so
+/// their number is bounded.
+fn split_c_order(values: &[f64], n: usize, d: usize) -> Result<Vec<Vec<f64>>, KnnmiError> {
+    const MAX_EMPTY_COLUMNS: usize = 1 << 20;
+    if n == 0 && d > MAX_EMPTY_COLUMNS {
+        return Err(KnnmiError::Input(format!(
+            "an array of shape [0, {d}] has no rows but too many columns"
+        )));
+    }
     let mut columns: Vec<Vec<f64>> = (0..d).map(|_| Vec::with_capacity(n)).collect();
     for row in values.chunks_exact(d.max(1)).take(n) {
         for (col, &v) in columns.iter_mut().zip(row) {
             col.push(v);
         }
     }
-    columns
+    Ok(columns)
 }
 
 // ---------------------------------------------------------------------------------------
@@ -924,7 +725,9 @@ pub fn parse_npz(bytes: &[u8]) -> Result<Table, KnnmiError> {
             continue;
         }
         let name = file.name().to_string();
-        let key = name.strip_suffix(".npy").unwrap_or(&name).to_string();
+        let key = npyz::npz::array_name_from_file_name(&name)
+            .unwrap_or(&name)
+            .to_string();
         let mut buf = Vec::new();
         file.read_to_end(&mut buf)
             .map_err(|e| KnnmiError::Input(format!(".npz member '{name}': cannot read: {e}")))?;
@@ -1007,7 +810,7 @@ fn replay_table(arrays: &[(String, NpyArray)]) -> Result<Table, KnnmiError> {
         episodes_from_ends(arrays, n)
     };
     let mut names: Vec<String> = channel_names.clone();
-    let mut columns = split_c_order(obs, n, d);
+    let mut columns = split_c_order(obs, n, d)?;
     for (name, col) in [("reward", rew.clone()), ("episode", episode)] {
         if !names.iter().any(|x| x == name) {
             names.push(name.to_string());
@@ -1059,7 +862,7 @@ fn generic_npz_table(arrays: &[(String, NpyArray)]) -> Result<Table, KnnmiError>
             [n] => (*n, vec![(key.clone(), values.clone())]),
             [n, d] => (
                 *n,
-                split_c_order(values, *n, *d)
+                split_c_order(values, *n, *d)?
                     .into_iter()
                     .enumerate()
                     .map(|(j, c)| (format!("{key}[{j}]"), c))
@@ -1112,19 +915,11 @@ mod tests {
                     .join(", ")
             ),
         };
-        let mut header = format!(
+        let header = format!(
             "{{'descr': '{descr}', 'fortran_order': {}, 'shape': {shape_s}, }}",
             if fortran { "True" } else { "False" }
         );
-        while (10 + header.len() + 1) % 64 != 0 {
-            header.push(' ');
-        }
-        header.push('\n');
-        let mut out = b"\x93NUMPY\x01\x00".to_vec();
-        out.extend_from_slice(&(header.len() as u16).to_le_bytes());
-        out.extend_from_slice(header.as_bytes());
-        out.extend_from_slice(data);
-        out
+        npy_raw(&header, data)
     }
 
     fn f8(v: &[f64]) -> Vec<u8> {
@@ -1184,6 +979,190 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("structured"));
+    }
+
+    /// A header with a format version other than 1.0 (whose length field is 2 bytes).
+    fn with_version(v1: &[u8], major: u8) -> Vec<u8> {
+        let len = u16::from_le_bytes([v1[8], v1[9]]) as u32;
+        let mut out = b"\x93NUMPY".to_vec();
+        out.extend_from_slice(&[major, 0]);
+        out.extend_from_slice(&len.to_le_bytes());
+        out.extend_from_slice(&v1[10..]);
+        out
+    }
+
+    /// A format 1.0 `.npy` with the given header text, padded the way numpy pads it.
+    fn npy_raw(header: &str, data: &[u8]) -> Vec<u8> {
+        let mut header = header.to_string();
+        while !(10 + header.len() + 1).is_multiple_of(64) {
+            header.push(' ');
+        }
+        header.push('\n');
+        let mut out = b"\x93NUMPY\x01\x00".to_vec();
+        out.extend_from_slice(&(header.len() as u16).to_le_bytes());
+        out.extend_from_slice(header.as_bytes());
+        out.extend_from_slice(data);
+        out
+    }
+
+    fn err(bytes: &[u8]) -> String {
+        parse_npy(bytes).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn npy_written_by_npyz_reads_back_in_c_order() {
+        use npyz::WriterBuilder;
+        // [[1, 2], [3, 4], [5, 6]] as big-endian int32, stored in Fortran order.
+        let mut buf = Vec::new();
+        let mut w = npyz::WriteOptions::new()
+            .dtype(npyz::DType::Plain(">i4".parse().unwrap()))
+            .shape(&[3, 2])
+            .order(npyz::Order::Fortran)
+            .writer(&mut buf)
+            .begin_nd()
+            .unwrap();
+        w.extend([1i32, 3, 5, 2, 4, 6]).unwrap();
+        w.finish().unwrap();
+        let a = parse_npy(&buf).unwrap();
+        assert_eq!(a.shape, [3, 2]);
+        assert_eq!(a.descr, ">i4");
+        assert_eq!(a.data, NpyData::Numeric(vec![1., 2., 3., 4., 5., 6.]));
+
+        // A 2 × 3 × 2 Fortran array: element (i, j, k) is stored at i + 2j + 6k.
+        let mut buf = Vec::new();
+        let mut w = npyz::WriteOptions::new()
+            .default_dtype()
+            .shape(&[2, 3, 2])
+            .order(npyz::Order::Fortran)
+            .writer(&mut buf)
+            .begin_nd()
+            .unwrap();
+        w.extend((0..12).map(|x| x as f32)).unwrap();
+        w.finish().unwrap();
+        let a = parse_npy(&buf).unwrap();
+        let mut c = Vec::new();
+        for i in 0..2 {
+            for j in 0..3 {
+                for k in 0..2 {
+                    c.push((i + 2 * j + 6 * k) as f64);
+                }
+            }
+        }
+        assert_eq!(a.data, NpyData::Numeric(c));
+
+        // Unsigned 8-byte, byte strings (not UTF-8 kept lossily) and bool.
+        let mut buf = Vec::new();
+        let mut w = npyz::WriteOptions::new()
+            .default_dtype()
+            .shape(&[2])
+            .writer(&mut buf)
+            .begin_nd()
+            .unwrap();
+        w.extend([u64::MAX, 7]).unwrap();
+        w.finish().unwrap();
+        assert_eq!(
+            parse_npy(&buf).unwrap().data,
+            NpyData::Numeric(vec![u64::MAX as f64, 7.0])
+        );
+        let a = parse_npy(&npy("|S3", false, &[2], b"ab\0\xffz\0")).unwrap();
+        assert_eq!(a.data, NpyData::Text(vec!["ab".into(), "\u{fffd}z".into()]));
+    }
+
+    #[test]
+    fn npy_format_versions_2_and_3() {
+        let v1 = npy("<f8", false, &[2], &f8(&[0.5, -2.0]));
+        for major in [2, 3] {
+            let a = parse_npy(&with_version(&v1, major)).unwrap();
+            assert_eq!(a.data, NpyData::Numeric(vec![0.5, -2.0]));
+        }
+        let e = err(&with_version(&v1, 4));
+        assert!(e.contains("unsupported .npy format version 4.0"), "{e}");
+    }
+
+    #[test]
+    fn npy_hostile_headers_are_refused_with_a_reason() {
+        // Shapes whose product overflows: npyz would multiply them unchecked.
+        let big = 1usize << 40;
+        for shape in [vec![big, big], vec![big, big, 0], vec![0, big, big]] {
+            let e = err(&npy("<f8", false, &shape, &[]));
+            assert!(e.contains("too large"), "{shape:?}: {e}");
+        }
+        // A repeated 'shape' key: the last one counts, every one is checked.
+        let e = err(&npy_raw(
+            "{'descr': '<f8', 'fortran_order': False, 'shape': (1099511627776, 1099511627776), 'shape': (1,)}",
+            &f8(&[1.0]),
+        ));
+        assert!(e.contains("too large"), "{e}");
+        // A shape the file cannot hold is refused before anything is read.
+        let e = err(&npy("<f8", false, &[big], &[0; 8]));
+        assert!(e.contains("truncated") && e.contains("found 8"), "{e}");
+        // Header lengths past the end of the file, for both length fields.
+        let mut v1 = npy("<f8", false, &[1], &f8(&[1.0]));
+        v1[8] = 0xff;
+        v1[9] = 0xff;
+        assert!(err(&v1).contains("truncated .npy header"));
+        let mut v2 = with_version(&npy("<f8", false, &[1], &[]), 2);
+        v2[8..12].copy_from_slice(&u32::MAX.to_le_bytes());
+        assert!(err(&v2).contains("truncated .npy header"));
+        assert!(err(&v2[..11]).contains("truncated .npy header"));
+        // Dtypes a table cannot hold, each named.
+        for (descr, what) in [
+            ("|O8", "object arrays"),
+            ("<c16", "unsupported .npy dtype '<c16'"),
+            ("<f16", "unsupported .npy dtype '<f16'"),
+            ("<M8[ns]", "unsupported .npy dtype"),
+            ("|V4", "unsupported .npy dtype"),
+            ("<U0", "zero-width"),
+            ("f8", "unsupported .npy dtype 'f8'"),
+        ] {
+            let e = err(&npy(descr, false, &[1], &[0; 16]));
+            assert!(e.contains(what), "{descr}: {e}");
+        }
+        // Malformed dictionaries.
+        for (header, what) in [
+            ("{'descr': '<f8', 'shape': (1,)}", "fortran_order"),
+            ("{'descr': '<f8', 'fortran_order': False}", "'shape'"),
+            (
+                "{'descr': '<f8', 'fortran_order': False, 'shape': 3}",
+                "no 'shape' tuple",
+            ),
+            (
+                "{'fortran_order': False, 'shape': (1,)}",
+                "no 'descr' string",
+            ),
+            (
+                "{'descr': '<f8', 'fortran_order': False, 'shape': (-1,)}",
+                "negative",
+            ),
+            (
+                "{'descr': '<f8', 'fortran_order': False, 'shape': (1.5,)}",
+                "non-integer",
+            ),
+            ("['descr', '<f8']", "not a dictionary"),
+            (
+                "{'descr': '<f8', 'fortran_order': False, 'shape': (1,)",
+                "malformed",
+            ),
+        ] {
+            let e = err(&npy_raw(header, &f8(&[1.0])));
+            assert!(e.contains(what) && e.contains("malformed"), "{header}: {e}");
+        }
+        // Deep nesting is refused, not a stack overflow.
+        let deep = format!(
+            "{{'descr': {}'<f8'{}}}",
+            "[".repeat(20_000),
+            "]".repeat(20_000)
+        );
+        let mut bytes = b"\x93NUMPY\x02\x00".to_vec();
+        bytes.extend_from_slice(&(deep.len() as u32).to_le_bytes());
+        bytes.extend_from_slice(deep.as_bytes());
+        assert!(parse_npy(&bytes).is_err());
+        // A bool byte other than 0 or 1 is not a bool numpy writes.
+        let e = err(&npy("|b1", false, &[2], &[1, 2]));
+        assert!(e.contains("cannot be read as dtype '|b1'"), "{e}");
+        // A surrogate code point in a unicode array.
+        let e = err(&npy("<U1", false, &[1], &0xd800u32.to_le_bytes()));
+        assert!(e.contains("cannot be read as dtype '<U1'"), "{e}");
     }
 
     #[test]
@@ -1250,6 +1229,21 @@ mod tests {
             payload in proptest::collection::vec(proptest::num::u8::ANY, 0..300),
         ) {
             if let Ok(a) = parse_npy(&npy(&descr, fortran, &shape, &payload)) {
+                let _ = table_from_npy(&a);
+            }
+        }
+
+        /// Shapes with huge dimensions give an error, never a panic or a huge allocation.
+        #[test]
+        fn huge_npy_shapes_never_panic(
+            shape in proptest::collection::vec(
+                proptest::prop_oneof![0usize..4, (1usize << 20)..usize::MAX],
+                0..4,
+            ),
+            fortran in proptest::bool::ANY,
+            descr in proptest::sample::select(vec!["<f8", "|u1", "<U4", "|S2", "|b1"]),
+        ) {
+            if let Ok(a) = parse_npy(&npy(descr, fortran, &shape, &[0; 64])) {
                 let _ = table_from_npy(&a);
             }
         }

@@ -410,6 +410,108 @@ fn npy_c_and_fortran_order_give_the_same_estimate() {
     assert!(ok(&["columns", one.arg()]).contains("1 columns, N=800"));
 }
 
+/// A 2-D array written by npyz's writer, in Fortran order with the given dtype.
+fn npyz_2d<T: npyz::Serialize>(descr: &str, cols: &[Vec<T>]) -> Vec<u8> {
+    use npyz::WriterBuilder;
+    let (n, d) = (cols[0].len() as u64, cols.len() as u64);
+    let mut buf = Vec::new();
+    let mut w = npyz::WriteOptions::new()
+        .dtype(npyz::DType::Plain(descr.parse().unwrap()))
+        .shape(&[n, d])
+        .order(npyz::Order::Fortran)
+        .writer(&mut buf)
+        .begin_nd()
+        .unwrap();
+    for c in cols {
+        w.extend(c).unwrap();
+    }
+    w.finish().unwrap();
+    buf
+}
+
+#[test]
+fn npy_float_widths_and_byte_orders_give_the_same_estimate() {
+    use npyz::half::f16;
+    // Values exact in float16, so that every width holds the same numbers.
+    let cols: Vec<Vec<f64>> = gaussian_pair(600, 0.8, 5)
+        .into_iter()
+        .map(|c| c.iter().map(|&v| f16::from_f64(v).to_f64()).collect())
+        .collect();
+    let f8 = TempFile::with("w8.npy", &npy_f8_2d(&cols, false));
+    let as_f32: Vec<Vec<f32>> = cols
+        .iter()
+        .map(|c| c.iter().map(|&v| v as f32).collect())
+        .collect();
+    let as_f16: Vec<Vec<f16>> = cols
+        .iter()
+        .map(|c| c.iter().map(|&v| f16::from_f64(v)).collect())
+        .collect();
+    let f4 = TempFile::with("w4.npy", &npyz_2d(">f4", &as_f32));
+    let f2 = TempFile::with("w2.npy", &npyz_2d("<f2", &as_f16));
+    let want = ok(&["mi", f8.arg(), "--x", "0", "--y", "1"]);
+    assert_eq!(ok(&["mi", f4.arg(), "--x", "0", "--y", "1"]), want);
+    assert_eq!(ok(&["mi", f2.arg(), "--x", "0", "--y", "1"]), want);
+}
+
+#[test]
+fn npy_header_problems_give_one_line_and_exit_two() {
+    let raw = |header: &str, data: &[u8]| {
+        let mut out = b"\x93NUMPY\x01\x00".to_vec();
+        out.extend_from_slice(&(header.len() as u16).to_le_bytes());
+        out.extend_from_slice(header.as_bytes());
+        out.extend_from_slice(data);
+        out
+    };
+    let cases: Vec<(&str, Vec<u8>, &str)> = vec![
+        (
+            "rec.npy",
+            raw(
+                "{'descr': [('a', '<f8')], 'fortran_order': False, 'shape': (1,)}\n",
+                &[0; 8],
+            ),
+            "structured",
+        ),
+        (
+            "cplx.npy",
+            npy("<c16", false, &[1], &[0; 16]),
+            "unsupported .npy dtype '<c16'",
+        ),
+        (
+            "huge.npy",
+            npy("<f8", false, &[1 << 40, 1 << 40], &[]),
+            "too large",
+        ),
+        (
+            "long.npy",
+            npy("<f8", false, &[1 << 40], &[0; 8]),
+            "truncated",
+        ),
+        (
+            "nodict.npy",
+            raw(
+                "{'descr': '<f8', 'fortran_order': False, 'shape': (1,)\n",
+                &[0; 8],
+            ),
+            "malformed .npy header",
+        ),
+        (
+            "v9.npy",
+            b"\x93NUMPY\x09\x00\x00\x00".to_vec(),
+            "unsupported .npy format version 9.0",
+        ),
+        (
+            "wide.npz",
+            npz(&[("m", npy("<f8", false, &[0, 1 << 40], &[]))], false),
+            "no rows",
+        ),
+    ];
+    for (name, bytes, what) in cases {
+        let f = TempFile::with(name, &bytes);
+        let err = fails(2, &["columns", f.arg()]);
+        assert!(err.contains(what), "{name}: {err}");
+    }
+}
+
 #[test]
 fn generic_npz_names_columns_by_key() {
     let cols = gaussian_pair(300, 0.9, 9);
