@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from htssac import HistoryLayout, knnmi
+from htssac import HistoryLayout, _knnmi, knnmi
 
 
 def gaussian_pair(n: int, rho: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -299,3 +299,128 @@ def test_estimates_do_not_depend_on_the_scale_at_the_float_limits(scale) -> None
     assert base > 0.1
     assert knnmi.mutual_info(x * scale, y * scale) == pytest.approx(base, rel=1e-9)
     assert knnmi.mutual_info(x * scale, y) == pytest.approx(base, rel=1e-9)
+
+
+def _small_tables(**changes) -> knnmi.SelectionTables:
+    names = ("a", "b", "c")
+    red = np.array([[np.nan, 0.9, 0.1], [0.9, np.nan, 0.1], [0.1, 0.1, np.nan]])
+    fields = dict(
+        channel_names=names,
+        relevance=np.array([0.5, 0.4, 0.1]),
+        change_rate=np.array([0.0, 0.2, -0.1]),
+        delay_mi=np.array([[0.5, 0.4, 0.0], [0.4, 0.0, 0.35]]),
+        redundancy=red,
+        reference="a",
+    )
+    return knnmi.SelectionTables(**{**fields, **changes})
+
+
+def test_decide_returns_the_extension_decision() -> None:
+    th = {"theta_a": 0.2, "theta_b": 0.1, "theta_c": 0.3, "theta_d": 0.8}
+    dec = knnmi.decide(_small_tables(), th)
+    assert dec.history_lengths == {"a": 2, "b": 0, "c": 2}
+    assert dec.redundant_with == {"b": "a"} and dec.dropped_channels == ["b"]
+    assert dec.key_channels == ["a"]  # c fails (a) and (b)
+    assert (dec.relevant, dec.related, dec.delayed) == (["a", "b"], ["a", "b"], ["a", "b", "c"])
+    raw = _knnmi.decide(
+        np.array([0.5, 0.4, 0.1]),
+        np.array([0.0, 0.2, -0.1]),
+        np.array([[0.5, 0.4, 0.0], [0.4, 0.0, 0.35]]),
+        _small_tables().redundancy,
+        0,
+        (0.2, 0.1, 0.3, 0.8),
+    )
+    assert raw["history_lengths"] == [2, 0, 2] and raw["redundant_with"] == [None, 0, None]
+
+
+DECIDE_ERRORS = [
+    (
+        "theta_c",
+        lambda: knnmi.decide(
+            _small_tables(), {**dict.fromkeys(knnmi.THRESHOLD_KEYS, 0.1), "theta_c": np.nan}
+        ),
+    ),
+    (
+        "theta_b",
+        lambda: knnmi.decide(
+            _small_tables(), {**dict.fromkeys(knnmi.THRESHOLD_KEYS, 0.1), "theta_b": np.inf}
+        ),
+    ),
+    ("missing", lambda: knnmi.decide(_small_tables(), {"theta_a": 0.1})),
+    ("unknown", lambda: knnmi.decide(_small_tables(), {**knnmi.DEFAULT_THRESHOLDS, "theta_q": 1})),
+    (
+        "change_rate",
+        lambda: knnmi.decide(_small_tables(change_rate=np.zeros(2)), knnmi.DEFAULT_THRESHOLDS),
+    ),
+    (
+        "delay_mi",
+        lambda: knnmi.decide(_small_tables(delay_mi=np.zeros(3)), knnmi.DEFAULT_THRESHOLDS),
+    ),
+    (
+        "delay_mi",
+        lambda: knnmi.decide(_small_tables(delay_mi=np.zeros((0, 3))), knnmi.DEFAULT_THRESHOLDS),
+    ),
+    (
+        "redundancy",
+        lambda: knnmi.decide(_small_tables(redundancy=np.zeros((3, 2))), knnmi.DEFAULT_THRESHOLDS),
+    ),
+    ("reference", lambda: knnmi.decide(_small_tables(reference="z"), knnmi.DEFAULT_THRESHOLDS)),
+    (
+        "names",
+        lambda: knnmi.decide(_small_tables(channel_names=("a", "b")), knnmi.DEFAULT_THRESHOLDS),
+    ),
+    ("tiers", lambda: knnmi.decide(_small_tables(tiers=(5, 1)), knnmi.DEFAULT_THRESHOLDS)),
+    ("tiers", lambda: knnmi.decide(_small_tables(tiers=(1.5,)), knnmi.DEFAULT_THRESHOLDS)),
+    (
+        "reference index 3",
+        lambda: _knnmi.decide(
+            np.zeros(3), np.zeros(3), np.zeros((1, 3)), np.zeros((3, 3)), 3, (0.1, 0.1, 0.1, 0.1)
+        ),
+    ),
+    (
+        "no channels",
+        lambda: _knnmi.decide(
+            np.zeros(0), np.zeros(0), np.zeros((1, 0)), np.zeros((0, 0)), 0, (0.1, 0.1, 0.1, 0.1)
+        ),
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    "match,call", DECIDE_ERRORS, ids=[f"{i}-{b[0]}" for i, b in enumerate(DECIDE_ERRORS)]
+)
+def test_decide_refuses_bad_tables_and_thresholds(match: str, call) -> None:
+    with pytest.raises(ValueError, match=match):
+        call()
+
+
+def test_with_thresholds_is_the_decision_of_the_same_tables() -> None:
+    rng = np.random.default_rng(15)
+    n = 1500
+    X = rng.normal(size=(n, 3))
+    X[:, 1] = X[:, 0] + 0.05 * rng.normal(size=n)
+    r = X[:, 0] + np.roll(X[:, 2], 2) + 0.3 * rng.normal(size=n)
+    ep = np.repeat(np.arange(3), n // 3)
+    base = knnmi.select(X, r, episode=ep, max_delay=3, thresholds="auto", permutations=19)
+    again = base.with_thresholds({"theta_c": 0.05}, tiers=[1, 4])
+    th = {**base.thresholds, "theta_c": 0.05}
+    tables = knnmi.SelectionTables.from_selection(again)
+    assert tables.tiers == (1, 4)
+    dec = knnmi.decide(tables, th)
+    assert again.history_lengths == dec.history_lengths
+    assert again.key_channels == dec.key_channels
+    assert again.redundant_with == dec.redundant_with
+    assert again.thresholds == th and again.threshold_mode == "manual" and again.auto is None
+    assert again.n_samples == base.n_samples == n and again.k == base.k
+    assert np.array_equal(again.delay_mi, base.delay_mi)  # nothing re-estimated
+    assert (
+        knnmi.apply_thresholds(base, {"theta_c": 0.05})
+        == base.with_thresholds({"theta_c": 0.05}).history_lengths
+    )
+    with pytest.raises(ValueError, match="missing"):  # tables carry no thresholds
+        knnmi.apply_thresholds(tables, {"theta_c": 0.05})
+    # the one renderer shows the new decision; it is the CLI's table
+    text = again.summary()
+    assert text == _knnmi.render_selection(again.to_json())
+    assert "theta_c=0.0500" in text and "thresholds (manual)" in text
+    assert "p(a)" in base.summary() and "p(a)" not in text

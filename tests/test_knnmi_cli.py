@@ -103,3 +103,38 @@ def test_errors_exit_non_zero_with_one_line(args, csv_file, tmp_path) -> None:
 def test_help_exits_zero() -> None:
     res = knnmi("--help")
     assert res.returncode == 0 and "select" in res.stdout
+
+
+def _typed(value):
+    """A JSON value with the type of every leaf, so that 1 and 1.0 differ."""
+    if isinstance(value, dict):
+        return {k: _typed(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_typed(v) for v in value]
+    return (type(value).__name__, value)
+
+
+@pytest.mark.parametrize(
+    "extra",
+    [("--tiers", "3,1"), ("--channels", "0:6", "--auto", "--permutations", "19")],
+    ids=["manual-tiers", "auto"],
+)
+def test_selection_schema_is_the_same_in_rust_and_python(replay_file, tmp_path, extra) -> None:
+    """Python reads the CLI's selection JSON and writes it back with exactly the same keys
+    and values; Rust reads Python's JSON and renders the table the CLI printed."""
+    from htssac.knnmi import Selection
+
+    out = tmp_path / "sel.json"
+    res = knnmi("select", str(replay_file), "--max-delay", "3", *extra, "--json", str(out))
+    assert res.returncode == 0, res.stderr
+    rust = json.loads(out.read_text())
+    sel = Selection.from_json(out)
+    python = json.loads(sel.to_json())
+    assert list(python) == list(rust)  # the same keys, in the same order
+    assert _typed(python) == _typed(rust)  # the same values, of the same JSON types
+    if "--auto" in extra:
+        assert rust["threshold_mode"] == "auto" and len(rust["auto"]["relevance_p"]) == 6
+    else:
+        assert rust["tiers"] == [1, 3] and rust["auto"] is None
+    table = res.stdout.split("\n\n", 1)[1].removesuffix(f"selection written to {out}\n")
+    assert sel.summary() == table

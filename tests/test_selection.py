@@ -4,12 +4,16 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 
+from htssac import _knnmi, knnmi
 from htssac import selection as S
 from htssac.layout import HistoryLayout
 
@@ -23,7 +27,7 @@ def _knnmi_select():
 
 
 def fake_select(X, r, names=None, episode=None, max_delay=10, thresholds=None, **_):
-    """A stand-in for knnmi.select: |correlation|-based tables + the Python rule."""
+    """A stand-in for knnmi.select: |correlation|-based tables, decided by S.decide."""
     X = np.asarray(X, float)
     r = np.asarray(r, float)
     d = X.shape[1]
@@ -51,18 +55,112 @@ def fake_select(X, r, names=None, episode=None, max_delay=10, thresholds=None, *
     th = dict(thresholds or dict(theta_a=0.1, theta_b=0.0, theta_c=0.1, theta_d=1.0))
     tables = S.SelectionTables(tuple(names), rel, cr, dm, red, names[ref])
     dec = S.decide(tables, th)
-    return SimpleNamespace(
+    return knnmi.Selection(
         channel_names=names,
         history_lengths=dec.history_lengths,
         key_channels=dec.key_channels,
         dropped_channels=dec.dropped_channels,
+        redundant_with=dec.redundant_with,
         reference=names[ref],
+        thresholds=knnmi.threshold_values(th),
+        threshold_mode="manual",
         relevance=rel,
         change_rate=cr,
         delay_mi=dm,
         redundancy=red,
-        thresholds=th,
+        k=3,
+        algorithm=1,
+        max_delay=max_delay,
+        n_samples=len(r),
     )
+
+
+def reference_rule(names, relevance, change_rate, delay_mi, redundancy, reference, th, tiers=None):
+    """DESIGN.md's decision rule written out in plain Python: the tests' oracle (the
+    package calls knnmi's one rule in Rust).  Returns per-channel lists like
+    ``_knnmi.decide``.  Non-finite entries compare as numbers (NaN meets nothing); the
+    redundancy visit goes by decreasing relevance, NaN last, ties in column order."""
+    d = len(names)
+    ref = list(names).index(reference)
+    rel = [float(v) for v in relevance]
+    relevant = [v >= th["theta_a"] for v in rel]
+    related = [i == ref or float(change_rate[i]) > th["theta_b"] for i in range(d)]
+    reaching = [
+        [lag for lag in range(len(delay_mi)) if float(delay_mi[lag][i]) >= th["theta_c"]]
+        for i in range(d)
+    ]
+    delayed = [bool(lags) for lags in reaching]
+    order = sorted(
+        range(d),
+        key=lambda i: (not math.isnan(rel[i]), 0.0 if math.isnan(rel[i]) else rel[i]),
+        reverse=True,  # stable: equal keys keep column order
+    )
+    kept, redundant_with = [], [None] * d
+    for i in order:
+        partner = next((j for j in kept if float(redundancy[i][j]) >= th["theta_d"]), None)
+        if partner is None:
+            kept.append(i)
+        else:
+            redundant_with[i] = partner
+    lengths = []
+    for i in range(d):
+        length = 1 + max(reaching[i]) if reaching[i] else 1
+        if tiers:
+            length = min((t for t in tiers if t >= length), default=tiers[-1])
+        lengths.append(0 if redundant_with[i] is not None else length)
+    key = [
+        redundant_with[i] is None and relevant[i] and related[i] and delayed[i] for i in range(d)
+    ]
+    return {
+        "history_lengths": lengths,
+        "key": key,
+        "relevant": relevant,
+        "related": related,
+        "delayed": delayed,
+        "redundant_with": redundant_with,
+    }
+
+
+def oracle(tables: S.SelectionTables, th) -> S.Decision:
+    """:func:`reference_rule` on ``tables``, named like :func:`S.decide`'s result."""
+    names = list(tables.channel_names)
+    raw = reference_rule(
+        names,
+        tables.relevance,
+        tables.change_rate,
+        tables.delay_mi,
+        tables.redundancy,
+        tables.reference,
+        th,
+        tables.tiers,
+    )
+
+    def having(flags):
+        return [n for n, f in zip(names, flags, strict=True) if f]
+
+    red = raw["redundant_with"]
+    return S.Decision(
+        history_lengths=dict(zip(names, raw["history_lengths"], strict=True)),
+        key_channels=having(raw["key"]),
+        dropped_channels=having([w is not None for w in red]),
+        relevant=having(raw["relevant"]),
+        related=having(raw["related"]),
+        delayed=having(raw["delayed"]),
+        redundant_with={n: names[w] for n, w in zip(names, red, strict=True) if w is not None},
+    )
+
+
+def assert_rule_reproduces(selection_json: Path) -> None:
+    """The written selection is its tables decided by S.decide under its own thresholds,
+    and the oracle decides them the same way."""
+    sel = knnmi.Selection.from_json(selection_json)
+    tables = S.SelectionTables.from_selection(sel)
+    dec = S.decide(tables, sel.thresholds)
+    assert dec.history_lengths == sel.history_lengths
+    assert dec.key_channels == sel.key_channels
+    assert dec.dropped_channels == sel.dropped_channels
+    assert dec.redundant_with == sel.redundant_with
+    assert oracle(tables, sel.thresholds) == dec
 
 
 def synthetic_replay(path: Path, n: int = 800, seed: int = 0) -> Path:
@@ -115,13 +213,51 @@ def test_decide_rule_by_hand():
     assert dec.redundant_with == {"d": "a"}
     assert dec.key_channels == ["a", "b"]  # c fails (a) and (b)
     assert dec.width == 9
+    assert (dec.relevant, dec.related, dec.delayed) == (["a", "b", "d"], ["a", "b"], list(names))
     assert S.apply_thresholds(tables, th) == dec.history_lengths
+    assert oracle(tables, th) == dec  # the oracle gets the hand-computed answer too
     # a lower θ_c lengthens histories, a higher θ_d keeps d
     assert S.decide(tables, {**th, "theta_c": 0.05}).history_lengths["b"] == 2
     assert S.decide(tables, {**th, "theta_d": 0.95}).history_lengths["d"] == 2
     # tiers round lengths up (the last tier caps them)
     tiered = S.SelectionTables(names, rel, cr, dm, red, "a", tiers=(1, 4))
     assert S.decide(tiered, th).history_lengths == {"a": 4, "b": 1, "c": 4, "d": 0}
+    assert oracle(tiered, th).history_lengths == {"a": 4, "b": 1, "c": 4, "d": 0}
+
+
+TABLE_VALUES = st.one_of(
+    st.sampled_from([0.0, -0.0, 0.1, 0.3, 0.5, 1.0, math.nan, math.inf, -math.inf]),
+    st.floats(-2, 2),
+)
+THRESHOLD_VALUES = st.one_of(st.sampled_from([0.0, 0.1, 0.3, 0.5, 1.0]), st.floats(-1, 2))
+
+
+@settings(max_examples=300, deadline=None)
+@given(data=st.data())
+def test_decide_agrees_with_the_reference_rule(data) -> None:
+    """Random tables (ties in relevance, NaN and ±inf entries) and thresholds: the
+    extension's rule and the oracle give identical decisions."""
+    d = data.draw(st.integers(1, 5), label="channels")
+    lags = data.draw(st.integers(1, 4), label="delays")
+
+    def table(shape):
+        return data.draw(arrays(np.float64, shape, elements=TABLE_VALUES))
+
+    rel, cr, dm, red = table((d,)), table((d,)), table((lags, d)), table((d, d))
+    if data.draw(st.booleans()):
+        np.fill_diagonal(red, np.nan)
+    ref = data.draw(st.integers(0, d - 1), label="reference")
+    th = {k: data.draw(THRESHOLD_VALUES, label=k) for k in S.THRESHOLD_KEYS}
+    tiers = data.draw(
+        st.none() | st.lists(st.integers(1, 6), min_size=1, max_size=3, unique=True).map(sorted)
+    )
+    got = _knnmi.decide(rel, cr, dm, red, ref, tuple(th.values()), tiers)
+    names = [f"c{i}" for i in range(d)]
+    assert got == reference_rule(names, rel, cr, dm, red, names[ref], th, tiers)
+    tables = S.SelectionTables(
+        tuple(names), rel, cr, dm, red, names[ref], None if tiers is None else tuple(tiers)
+    )
+    assert S.decide(tables, th) == oracle(tables, th)
 
 
 def test_parse_grid():
@@ -206,7 +342,8 @@ def test_run_selection_report(tmp_path, select_fn):
     sel_json = json.loads((out / "selection.json").read_text())
     assert layout == HistoryLayout.from_json(out / "selection.json")
     assert layout.width == sum(sel_json["history_lengths"].values()) == summary["width"]
-    assert summary["python_rule_agrees"]  # the Python rule reproduces the selection
+    assert "python_rule_agrees" not in summary
+    assert_rule_reproduces(out / "selection.json")  # the rule, checked against the oracle
     # the lagged driver needs its past, the near-duplicate is dropped
     assert layout.history_lengths["lagged"] >= 4
     assert "dup" in layout.dropped_channels or "current" in layout.dropped_channels
@@ -266,7 +403,7 @@ def test_auto_thresholds_report_p_values(tmp_path):
         buf, tmp_path / "auto", thresholds="auto", permutations=19, max_delay=4, log=None
     )
     assert summary["mode"] == "auto" and set(summary["thresholds"]) == set(S.THRESHOLD_KEYS)
-    assert summary["python_rule_agrees"]
+    assert_rule_reproduces(tmp_path / "auto" / "selection.json")
     with (tmp_path / "auto" / "channels.csv").open() as fh:
         rows = {r["channel"]: r for r in csv.DictReader(fh)}
     assert "relevance_p" in rows["noise"]

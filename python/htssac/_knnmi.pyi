@@ -1,5 +1,7 @@
 """Type stubs of the compiled extension ``htssac._knnmi`` (use :mod:`htssac.knnmi`)."""
 
+from typing import Any
+
 import numpy as np
 import numpy.typing as npt
 
@@ -74,11 +76,16 @@ def select_json(
     normalize: bool = True,
     threads: int | None = None,
 ) -> str: ...
-def reselect_json(
-    selection_json: str,
+def decide(
+    relevance: npt.NDArray[np.float64],
+    change_rate: npt.NDArray[np.float64],
+    delay_mi: npt.NDArray[np.float64],
+    redundancy: npt.NDArray[np.float64],
+    reference: int,
     thresholds: tuple[float, float, float, float],
     tiers: list[int] | None = None,
-) -> str: ...
+) -> dict[str, list[Any]]: ...
+def render_selection(selection_json: str) -> str: ...
 def permutation_test(
     x: npt.NDArray[np.float64],
     y: npt.NDArray[np.float64],

@@ -17,9 +17,11 @@ Example::
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import sys
+import zipfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,15 +30,20 @@ from typing import Any
 import numpy as np
 
 from . import _knnmi, checks
-from .fileio import atomic_write_text, read_json_source
+from .fileio import atomic_write_text, read_json_source, require_npz
 
 __all__ = [
     "DEFAULT_THRESHOLDS",
-    "apply_thresholds",
+    "THRESHOLD_KEYS",
+    "Decision",
+    "ReplayData",
     "Selection",
+    "SelectionTables",
+    "apply_thresholds",
     "change_rate",
     "cli_main",
     "conditional_mutual_info",
+    "decide",
     "delay_mi",
     "load_replay",
     "mutual_info",
@@ -44,6 +51,7 @@ __all__ = [
     "redundancy",
     "relevance",
     "select",
+    "threshold_values",
 ]
 
 DEFAULT_THRESHOLDS: dict[str, float] = {
@@ -54,7 +62,29 @@ DEFAULT_THRESHOLDS: dict[str, float] = {
 }
 """Default thresholds (nats): θ_c = 0.3 is the paper's; the others are documented choices."""
 
-_THRESHOLD_KEYS = ("theta_a", "theta_b", "theta_c", "theta_d")
+THRESHOLD_KEYS: tuple[str, ...] = ("theta_a", "theta_b", "theta_c", "theta_d")
+"""The names of the four thresholds, in the order of conditions (a)–(d)."""
+
+
+def threshold_values(
+    given: Mapping[str, Any] | None, base: Mapping[str, float] = DEFAULT_THRESHOLDS
+) -> dict[str, float]:
+    """``base`` updated by ``given``, as floats in :data:`THRESHOLD_KEYS` order.
+
+    A name outside :data:`THRESHOLD_KEYS` or a value that is not a number raises
+    ``ValueError``; whether a value is usable (finite) is the rule's check (Rust).
+    """
+    given = dict(given or {})
+    unknown = sorted(set(given) - set(THRESHOLD_KEYS))
+    if unknown:
+        raise ValueError(f"unknown thresholds {unknown}; valid: {list(THRESHOLD_KEYS)}")
+    out = {key: float(base[key]) for key in THRESHOLD_KEYS if key in base}
+    for key, v in given.items():
+        try:
+            out[key] = float(v)
+        except (TypeError, ValueError):
+            raise ValueError(f"threshold {key} must be a number, got {v!r}") from None
+    return {key: out[key] for key in THRESHOLD_KEYS if key in out}
 
 
 def _as_2d(a: Any, what: str) -> np.ndarray:
@@ -326,6 +356,10 @@ class Selection:
         return None if self.auto is None else np.asarray(self.auto["delay_mi_p"])
 
     def to_dict(self) -> dict[str, Any]:
+        """The JSON object: Python's one copy of the selection schema, the one Rust's
+        ``Selection::to_json`` writes (a test holds the two to the same keys and values);
+        NaN redundancies are null."""
+
         def clean(a: np.ndarray) -> Any:
             return [[None if not np.isfinite(v) else float(v) for v in row] for row in a]
 
@@ -362,6 +396,8 @@ class Selection:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> Selection:
+        """A selection from its JSON object (:meth:`to_dict`, or ``knnmi select --json``);
+        a missing or malformed field raises ``ValueError``."""
         try:
             names = [str(n) for n in d["channel_names"]]
             red = np.array(
@@ -375,7 +411,7 @@ class Selection:
                 dropped_channels=list(d["dropped_channels"]),
                 redundant_with=dict(d.get("redundant_with") or {}),
                 reference=str(d["reference"]),
-                thresholds={key: float(d["thresholds"][key]) for key in _THRESHOLD_KEYS},
+                thresholds={key: float(d["thresholds"][key]) for key in THRESHOLD_KEYS},
                 threshold_mode=str(d.get("threshold_mode", "manual")),
                 relevance=np.asarray(d["relevance"], dtype=float),
                 change_rate=np.asarray(d["change_rate"], dtype=float),
@@ -403,41 +439,32 @@ class Selection:
     def with_thresholds(
         self, thresholds: Mapping[str, float], tiers: Sequence[int] | None = None
     ) -> Selection:
-        """The same tables decided again under other thresholds (missing keys keep this
-        selection's values); nothing is re-estimated.  ``tiers`` defaults to this one's."""
-        unknown = sorted(set(thresholds) - set(_THRESHOLD_KEYS))
-        if unknown:
-            raise ValueError(f"unknown thresholds {unknown}; valid: {list(_THRESHOLD_KEYS)}")
-        values = {**self.thresholds, **{k: float(v) for k, v in thresholds.items()}}
-        tiers = self.tiers if tiers is None else [int(t) for t in tiers]
-        text = _knnmi.reselect_json(
-            self.to_json(), tuple(values[key] for key in _THRESHOLD_KEYS), tiers
+        """The same tables decided again by :func:`decide` under other thresholds (missing
+        keys keep this selection's values); nothing is re-estimated.  ``tiers`` defaults
+        to this one's.  The result is a manual selection (no permutation details)."""
+        values = threshold_values(thresholds, base=self.thresholds)
+        tiers = self.tiers if tiers is None else _tiers(tiers)
+        tables = dataclasses.replace(
+            SelectionTables.from_selection(self), tiers=None if tiers is None else tuple(tiers)
         )
-        return Selection.from_json(text)
+        dec = decide(tables, values)
+        return dataclasses.replace(
+            self,
+            history_lengths=dec.history_lengths,
+            key_channels=dec.key_channels,
+            dropped_channels=dec.dropped_channels,
+            redundant_with=dec.redundant_with,
+            thresholds=values,
+            threshold_mode="manual",
+            tiers=tiers,
+            auto=None,
+        )
 
     def summary(self) -> str:
-        """A readable table of the decisions."""
-        w = max(len(n) for n in self.channel_names)
-        peak = np.nanmax(self.delay_mi, axis=0)
-        lag = np.nanargmax(self.delay_mi, axis=0)
-        lines = [f"{'channel':<{w}}  relevance  change  peak D(d) @lag  L  decision"]
-        for i, n in enumerate(self.channel_names):
-            L = self.history_lengths[n]
-            if L == 0:
-                dec = f"dropped (redundant with {self.redundant_with.get(n, '?')})"
-            else:
-                dec = "key" if n in self.key_channels else "kept"
-            lines.append(
-                f"{n:<{w}}  {self.relevance[i]:9.4f}  {self.change_rate[i]:6.3f}  "
-                f"{peak[i]:9.4f} @{lag[i]:<3d} {L:2d}  {dec}"
-            )
-        t = self.thresholds
-        lines.append(
-            f"width {self.width}; {len(self.key_channels)} key, {len(self.dropped_channels)} dropped; "
-            f"reference {self.reference}; thresholds ({self.threshold_mode}) "
-            f"a={t['theta_a']:.4g} b={t['theta_b']:.4g} c={t['theta_c']:.4g} d={t['theta_d']:.4g}"
-        )
-        return "\n".join(lines)
+        """The decision table (one row per channel: relevance, change rate, peak delay MI
+        and its lag, L, decision; p-values with automatic thresholds) and a summary line:
+        the text ``knnmi select`` prints, from the same renderer (Rust)."""
+        return _knnmi.render_selection(self.to_json())
 
 
 def select(
@@ -477,21 +504,10 @@ def select(
         names = [str(n) for n in names]
         if len(names) != d:
             raise ValueError(f"{len(names)} names given for {d} columns")
-    auto = False
-    values = dict(DEFAULT_THRESHOLDS)
-    if isinstance(thresholds, str):
-        if thresholds != "auto":
-            raise ValueError(f"thresholds must be a mapping or 'auto', got {thresholds!r}")
-        auto = True
-    elif thresholds is not None:
-        unknown = sorted(set(thresholds) - set(_THRESHOLD_KEYS))
-        if unknown:
-            raise ValueError(f"unknown thresholds {unknown}; valid: {list(_THRESHOLD_KEYS)}")
-        for key, v in thresholds.items():
-            try:
-                values[key] = float(v)
-            except (TypeError, ValueError):
-                raise ValueError(f"threshold {key} must be a number, got {v!r}") from None
+    auto = isinstance(thresholds, str)
+    if isinstance(thresholds, str) and thresholds != "auto":
+        raise ValueError(f"thresholds must be a mapping or 'auto', got {thresholds!r}")
+    values = threshold_values(None if isinstance(thresholds, str) else thresholds)
     max_delay = _check_int("max_delay", max_delay, 0)
     try:
         alpha = float(alpha)
@@ -503,14 +519,14 @@ def select(
         names,
         _episode(episode, x2.shape[0]),
         max_delay,
-        tuple(values[key] for key in _THRESHOLD_KEYS),
+        tuple(values.values()),
         auto,
         alpha,
         _check_int("permutations", permutations, 1),
         _check_int("seed", seed, 0, 2**64 - 1),
         values["theta_d"],
         None if block_length is None else _check_int("block_length", block_length, 1),
-        None if tiers is None else [_check_int("tiers entry", t, 1) for t in tiers],
+        None if tiers is None else _tiers(tiers),
         _check_k(k),
         _check_algorithm(algorithm),
         True,
@@ -519,26 +535,222 @@ def select(
     return Selection.from_json(text)
 
 
-def apply_thresholds(selection: Selection, thresholds: Mapping[str, float]) -> dict[str, int]:
-    """History length per channel (0 = dropped) of ``selection``'s tables under
-    ``thresholds``: the decision rule of :func:`select`, in one place (Rust)."""
-    return selection.with_thresholds(thresholds).history_lengths
+def _tiers(tiers: Sequence[int]) -> list[int]:
+    """History tiers as the extension takes them (whole numbers ≥ 1; the rule checks that
+    they increase)."""
+    return [_check_int("tiers entry", t, 1) for t in tiers]
 
 
-def load_replay(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
-    """Load a replay ``.npz`` (DESIGN.md format) without pickles, checking its keys."""
-    p = Path(path)
-    if not p.is_file():
-        raise ValueError(f"replay file not found: {p}")
+# --------------------------------------------------------------------------------------
+# the decision rule on stored tables
+# --------------------------------------------------------------------------------------
+
+
+def _nan_matrix(a: Any) -> np.ndarray:
+    """A float matrix with None (JSON null) as NaN."""
+    return np.array([[np.nan if v is None else float(v) for v in row] for row in a], dtype=float)
+
+
+@dataclass(frozen=True)
+class SelectionTables:
+    """The four conditions' estimates: everything the thresholds are applied to."""
+
+    channel_names: tuple[str, ...]
+    relevance: np.ndarray  # (d,)
+    change_rate: np.ndarray  # (d,), reference entry 0
+    delay_mi: np.ndarray  # (max_delay + 1, d)
+    redundancy: np.ndarray  # (d, d), NaN diagonal
+    reference: str
+    tiers: tuple[int, ...] | None = None  # optional history tiers, e.g. (1, 5, 10)
+
+    @classmethod
+    def from_selection(cls, sel: Any) -> SelectionTables:
+        """The tables of a :class:`Selection` (or anything with its table fields)."""
+        tiers = getattr(sel, "tiers", None)
+        return cls(
+            tuple(str(n) for n in sel.channel_names),
+            np.asarray(sel.relevance, dtype=float),
+            np.asarray(sel.change_rate, dtype=float),
+            np.asarray(sel.delay_mi, dtype=float),
+            _nan_matrix(sel.redundancy),
+            str(sel.reference),
+            tuple(int(t) for t in tiers) if tiers else None,
+        )
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any]) -> SelectionTables:
+        """The tables of a selection JSON object (``selection.json``), read by the one
+        schema, :meth:`Selection.from_dict`."""
+        return cls.from_selection(Selection.from_dict(data))
+
+    @property
+    def max_delay(self) -> int:
+        """The largest delay of condition (c)."""
+        return self.delay_mi.shape[0] - 1
+
+
+@dataclass(frozen=True)
+class Decision:
+    """Per-channel outcome of the four conditions under one threshold setting."""
+
+    history_lengths: dict[str, int]
+    key_channels: list[str]
+    dropped_channels: list[str]
+    relevant: list[str]  # (a)
+    related: list[str]  # (b)
+    delayed: list[str]  # (c): some D_i(d) >= theta_c
+    redundant_with: dict[str, str]  # dropped channel -> the more relevant channel kept
+
+    @property
+    def width(self) -> int:
+        """Width of the flat history vector: the sum of the history lengths."""
+        return int(sum(self.history_lengths.values()))
+
+
+def _float_table(a: Any, ndim: int, what: str) -> np.ndarray:
     try:
-        with np.load(p, allow_pickle=False) as data:
-            out = {key: data[key] for key in data.files}
-    except Exception as exc:  # zip or format errors
-        raise ValueError(f"cannot read replay file {p}: {exc}") from None
-    missing = [key for key in ("obs", "rew", "episode", "channel_names") if key not in out]
+        arr = np.asarray(a, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what} must be a numeric table") from None
+    if arr.ndim != ndim:
+        raise ValueError(f"{what} must be {ndim}-D, got shape {arr.shape}")
+    return np.ascontiguousarray(arr)
+
+
+def decide(tables: SelectionTables, thresholds: Mapping[str, float]) -> Decision:
+    """DESIGN.md's rule on the four tables, computed by knnmi (Rust): the one rule that
+    :func:`select`, :meth:`Selection.with_thresholds` and the threshold grids use.
+
+    * (a) relevant: relevance ≥ θ_a; (b) related: ΔI > θ_b (the reference is related);
+      (c) delayed: some D_i(d) ≥ θ_c, and L_i = 1 + the largest such d, at least 1;
+    * (d) channels are visited in decreasing relevance (ties: channel order; NaN last);
+      one whose redundancy with an already kept channel is ≥ θ_d is dropped (L = 0): of
+      each redundant pair the less relevant goes;
+    * key channels meet (a), (b) and (c) and are not dropped;
+    * with ``tables.tiers`` (e.g. ``(1, 5, 10)``) each length is rounded up to the next
+      tier (the last tier caps it).
+
+    NaN entries meet no threshold, +inf ones every threshold.  ``thresholds`` needs all
+    four of :data:`THRESHOLD_KEYS`; a threshold that is not finite, bad tiers or tables
+    whose shapes disagree raise ``ValueError``.
+    """
+    missing = [k for k in THRESHOLD_KEYS if k not in thresholds]
     if missing:
-        raise ValueError(f"{p} is not a replay buffer: missing keys {missing}")
-    return out
+        raise ValueError(f"thresholds need {list(THRESHOLD_KEYS)}, missing {missing}")
+    values = threshold_values(thresholds)
+    names = list(tables.channel_names)
+    if tables.reference not in names:
+        raise ValueError(f"reference channel {tables.reference!r} is not one of the channels")
+    relevance = _float_table(tables.relevance, 1, "relevance")
+    if relevance.shape[0] != len(names):
+        raise ValueError(f"{len(names)} channel names for {relevance.shape[0]} relevances")
+    out = _knnmi.decide(
+        relevance,
+        _float_table(tables.change_rate, 1, "change_rate"),
+        _float_table(tables.delay_mi, 2, "delay_mi"),
+        _float_table(tables.redundancy, 2, "redundancy"),
+        names.index(tables.reference),
+        tuple(values.values()),
+        None if tables.tiers is None else _tiers(tables.tiers),
+    )
+
+    def having(flags: Sequence[bool]) -> list[str]:
+        return [n for n, f in zip(names, flags, strict=True) if f]
+
+    redundant = out["redundant_with"]
+    return Decision(
+        history_lengths=dict(zip(names, out["history_lengths"], strict=True)),
+        key_channels=having(out["key"]),
+        dropped_channels=having([w is not None for w in redundant]),
+        relevant=having(out["relevant"]),
+        related=having(out["related"]),
+        delayed=having(out["delayed"]),
+        redundant_with={
+            n: names[w] for n, w in zip(names, redundant, strict=True) if w is not None
+        },
+    )
+
+
+def apply_thresholds(
+    source: Selection | SelectionTables | Any, thresholds: Mapping[str, float]
+) -> dict[str, int]:
+    """History length per channel (0 = dropped) of ``source``'s tables under
+    ``thresholds``, by :func:`decide`.
+
+    ``source`` is a :class:`Selection`, a :class:`SelectionTables` or anything with a
+    selection's table fields.  Thresholds not given keep the source's own (a selection's);
+    :class:`SelectionTables` carry none, so for them all four are needed.
+    """
+    base = getattr(source, "thresholds", None) or {}
+    if not isinstance(source, SelectionTables):
+        source = SelectionTables.from_selection(source)
+    return decide(source, threshold_values(thresholds, base=base)).history_lengths
+
+
+# --------------------------------------------------------------------------------------
+# replay buffers
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ReplayData:
+    """The selection's inputs from a replay buffer."""
+
+    obs: np.ndarray  # N × d, float64
+    rew: np.ndarray  # N
+    episode: np.ndarray  # N, int64
+    channel_names: tuple[str, ...]
+    path: Path | None = None
+
+
+def load_replay(path: str | os.PathLike[str], max_samples: int | None = None) -> ReplayData:
+    """Read ``obs``, ``rew``, ``episode`` and ``channel_names`` from a replay ``.npz``
+    (DESIGN.md format), without pickles.
+
+    Without ``episode`` the ids come from ``terminated``/``truncated`` (or ``done``);
+    without ``channel_names`` the channels are ``x0, x1, …``.  ``max_samples`` keeps the
+    first N transitions (the paper used the first 10,000).  A missing file raises
+    ``FileNotFoundError``, anything else wrong ``ValueError``.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"replay buffer not found: {path}")
+    require_npz(path)
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            data = {key: npz[key] for key in npz.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise ValueError(f"{path} is not a readable .npz replay buffer: {exc}") from None
+    missing = [k for k in ("obs", "rew") if k not in data]
+    if missing:
+        raise ValueError(f"{path} has no {missing} array(s); keys: {sorted(data)}")
+    obs = np.asarray(data["obs"], dtype=np.float64)
+    rew = np.asarray(data["rew"], dtype=np.float64).reshape(-1)
+    if obs.ndim != 2 or obs.shape[0] != rew.shape[0]:
+        raise ValueError(f"{path}: obs {obs.shape} and rew {rew.shape} do not match")
+    if "episode" in data:
+        episode = np.asarray(data["episode"], dtype=np.int64).reshape(-1)
+    else:
+        episode = _episodes_from_flags(data, obs.shape[0])
+    if "channel_names" in data:
+        names = tuple(str(n) for n in data["channel_names"])
+    else:
+        names = tuple(f"x{i}" for i in range(obs.shape[1]))
+    if len(names) != obs.shape[1]:
+        raise ValueError(f"{path}: {len(names)} channel names for {obs.shape[1]} columns")
+    if max_samples is not None and max_samples > 0:
+        obs, rew, episode = obs[:max_samples], rew[:max_samples], episode[:max_samples]
+    if obs.shape[0] < 10:
+        raise ValueError(f"{path}: only {obs.shape[0]} transitions, need at least 10")
+    return ReplayData(obs, rew, episode, names, path)
+
+
+def _episodes_from_flags(data: Mapping[str, np.ndarray], n: int) -> np.ndarray:
+    done = np.zeros(n, dtype=bool)
+    for key in ("terminated", "truncated", "done"):
+        if key in data:
+            done |= np.asarray(data[key], dtype=bool).reshape(-1)[:n]
+    return np.concatenate([[0], np.cumsum(done[:-1])]).astype(np.int64)
 
 
 def cli_main(argv: Sequence[str] | None = None) -> int:

@@ -14,7 +14,9 @@
 * ``summary.md`` – a short human-readable summary embedding the plots.
 
 The grid does not re-estimate mutual information: the four tables are computed once and
-the thresholds are re-applied by :func:`apply_thresholds` (the rule of DESIGN.md).
+the thresholds are re-applied by :func:`decide` (the rule of DESIGN.md, in Rust).  The
+replay reader, the tables, the rule and the threshold names are knnmi's
+(:mod:`htssac.knnmi`); they are importable from here too.
 """
 
 from __future__ import annotations
@@ -22,227 +24,29 @@ from __future__ import annotations
 import itertools
 import math
 import os
-import zipfile
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 
-from . import checks
-from .fileio import atomic_write_csv, atomic_write_json, atomic_write_text, require_npz
+from . import checks, knnmi
+from .fileio import atomic_write_csv, atomic_write_json, atomic_write_text
+from .knnmi import THRESHOLD_KEYS as THRESHOLD_KEYS
+from .knnmi import Decision as Decision
+from .knnmi import ReplayData as ReplayData
+from .knnmi import SelectionTables as SelectionTables
+from .knnmi import apply_thresholds as apply_thresholds
+from .knnmi import decide as decide
+from .knnmi import load_replay as load_replay
+from .knnmi import threshold_values
 from .layout import HistoryLayout
 from .report import atomic_savefig, markdown_table, pyplot, tidy_markdown
 from .training.run_folder import is_run_folder
 
-THRESHOLD_KEYS = ("theta_a", "theta_b", "theta_c", "theta_d")
-
-# --------------------------------------------------------------------------------------
-# replay buffers
-# --------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class ReplayData:
-    """The selection's inputs from a replay buffer."""
-
-    obs: np.ndarray  # N × d, float64
-    rew: np.ndarray  # N
-    episode: np.ndarray  # N, int64
-    channel_names: tuple[str, ...]
-    path: Path | None = None
-
-
-def load_replay(path: str | os.PathLike[str], max_samples: int | None = None) -> ReplayData:
-    """Read ``obs``, ``rew``, ``episode`` and ``channel_names`` from a replay ``.npz``.
-
-    ``max_samples`` keeps the first N transitions (the paper used the first 10,000).
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"replay buffer not found: {path}")
-    require_npz(path)
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            data = {key: npz[key] for key in npz.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-        raise ValueError(f"{path} is not a readable .npz replay buffer: {exc}") from None
-    missing = [k for k in ("obs", "rew") if k not in data]
-    if missing:
-        raise ValueError(f"{path} has no {missing} array(s); keys: {sorted(data)}")
-    obs = np.asarray(data["obs"], dtype=np.float64)
-    rew = np.asarray(data["rew"], dtype=np.float64).reshape(-1)
-    if obs.ndim != 2 or obs.shape[0] != rew.shape[0]:
-        raise ValueError(f"{path}: obs {obs.shape} and rew {rew.shape} do not match")
-    if "episode" in data:
-        episode = np.asarray(data["episode"], dtype=np.int64).reshape(-1)
-    else:
-        episode = _episodes_from_flags(data, obs.shape[0])
-    if "channel_names" in data:
-        names = tuple(str(n) for n in data["channel_names"])
-    else:
-        names = tuple(f"x{i}" for i in range(obs.shape[1]))
-    if len(names) != obs.shape[1]:
-        raise ValueError(f"{path}: {len(names)} channel names for {obs.shape[1]} columns")
-    if max_samples is not None and max_samples > 0:
-        obs, rew, episode = obs[:max_samples], rew[:max_samples], episode[:max_samples]
-    if obs.shape[0] < 10:
-        raise ValueError(f"{path}: only {obs.shape[0]} transitions, need at least 10")
-    return ReplayData(obs, rew, episode, names, path)
-
-
-def _episodes_from_flags(data: Mapping[str, np.ndarray], n: int) -> np.ndarray:
-    done = np.zeros(n, dtype=bool)
-    for key in ("terminated", "truncated", "done"):
-        if key in data:
-            done |= np.asarray(data[key], dtype=bool).reshape(-1)[:n]
-    return np.concatenate([[0], np.cumsum(done[:-1])]).astype(np.int64)
-
-
-# --------------------------------------------------------------------------------------
-# the decision rule, re-applicable to stored tables
-# --------------------------------------------------------------------------------------
-
-
-_TABLE_KEYS = ("channel_names", "relevance", "change_rate", "delay_mi", "redundancy", "reference")
-
-
-def _nan_matrix(a: Any) -> np.ndarray:
-    """A float matrix with None (JSON null) as NaN."""
-    return np.array([[np.nan if v is None else float(v) for v in row] for row in a], dtype=float)
-
-
-@dataclass(frozen=True)
-class SelectionTables:
-    """The four conditions' estimates: everything the thresholds are applied to."""
-
-    channel_names: tuple[str, ...]
-    relevance: np.ndarray  # (d,)
-    change_rate: np.ndarray  # (d,), reference entry 0
-    delay_mi: np.ndarray  # (max_delay + 1, d)
-    redundancy: np.ndarray  # (d, d)
-    reference: str
-    tiers: tuple[int, ...] | None = None  # optional history tiers, e.g. (1, 5, 10)
-
-    @classmethod
-    def from_selection(cls, sel: Any) -> SelectionTables:
-        """The tables of a :class:`htssac.knnmi.Selection` (or anything alike)."""
-        tiers = getattr(sel, "tiers", None)
-        return cls(
-            tuple(str(n) for n in sel.channel_names),
-            np.asarray(sel.relevance, dtype=float),
-            np.asarray(sel.change_rate, dtype=float),
-            np.asarray(sel.delay_mi, dtype=float),
-            _nan_matrix(sel.redundancy),
-            str(sel.reference),
-            tuple(int(t) for t in tiers) if tiers else None,
-        )
-
-    @classmethod
-    def from_mapping(cls, data: Mapping[str, Any]) -> SelectionTables:
-        """The tables of a selection JSON object (``selection.json``)."""
-        try:
-            return cls.from_selection(
-                SimpleNamespace(**{k: data[k] for k in _TABLE_KEYS}, tiers=data.get("tiers"))
-            )
-        except KeyError as exc:
-            raise ValueError(f"selection JSON lacks {exc}") from None
-
-    @property
-    def max_delay(self) -> int:
-        return self.delay_mi.shape[0] - 1
-
-
-@dataclass(frozen=True)
-class Decision:
-    """Per-channel outcome of the four conditions under one threshold setting."""
-
-    history_lengths: dict[str, int]
-    key_channels: list[str]
-    dropped_channels: list[str]
-    relevant: list[str]  # (a)
-    related: list[str]  # (b)
-    delayed: list[str]  # (c): some D_i(d) >= theta_c
-    redundant_with: dict[str, str]  # dropped channel -> the more relevant channel kept
-
-    @property
-    def width(self) -> int:
-        return int(sum(self.history_lengths.values()))
-
-
-def decide(tables: SelectionTables, thresholds: Mapping[str, float]) -> Decision:
-    """Apply DESIGN.md's rule to the four tables.
-
-    * (a) relevant: relevance ≥ θ_a; (b) related: ΔI > θ_b (the reference counts as
-      related); (c) L_i = 1 + the largest d with D_i(d) ≥ θ_c, at least 1;
-    * (d) channels are visited in decreasing relevance (ties: channel order); one whose
-      redundancy with an already kept channel is ≥ θ_d is dropped (L = 0): of each
-      redundant pair the less relevant goes;
-    * key channels meet (a), (b) and (c) and are not dropped;
-    * with ``tables.tiers`` (e.g. ``(1, 5, 10)``) each length is rounded up to the next
-      tier (the last tier caps it).
-
-    The decision itself is knnmi's (``Selection.with_thresholds``, the Rust rule that
-    ``select`` uses), so the grid and the selection can never disagree; only the
-    per-condition lists are computed here.
-    """
-    from . import knnmi
-
-    missing = [k for k in THRESHOLD_KEYS if k not in thresholds]
-    if missing:
-        raise ValueError(f"thresholds need {list(THRESHOLD_KEYS)}, missing {missing}")
-    th = {k: float(thresholds[k]) for k in THRESHOLD_KEYS}
-    names = list(tables.channel_names)
-    tiers = list(tables.tiers) if tables.tiers else None
-    base = knnmi.Selection(
-        channel_names=names,
-        history_lengths=dict.fromkeys(names, 1),
-        key_channels=[],
-        dropped_channels=[],
-        redundant_with={},
-        reference=tables.reference,
-        thresholds=th,
-        threshold_mode="manual",
-        relevance=tables.relevance,
-        change_rate=tables.change_rate,
-        delay_mi=tables.delay_mi,
-        redundancy=tables.redundancy,
-        k=3,
-        algorithm=1,
-        max_delay=tables.max_delay,
-        n_samples=0,
-        tiers=tiers,
-    )
-    out = base.with_thresholds(th, tiers=tiers)
-    related = tables.change_rate > th["theta_b"]
-    if tables.reference in names:
-        related[names.index(tables.reference)] = True
-    delayed = (tables.delay_mi >= th["theta_c"]).any(axis=0)
-    return Decision(
-        history_lengths=dict(out.history_lengths),
-        key_channels=list(out.key_channels),
-        dropped_channels=list(out.dropped_channels),
-        relevant=[n for n, v in zip(names, tables.relevance >= th["theta_a"]) if v],
-        related=[n for n, v in zip(names, related) if v],
-        delayed=[n for n, v in zip(names, delayed) if v],
-        redundant_with=dict(out.redundant_with),
-    )
-
 
 def _finite(x: float) -> float:
     return float(x) if math.isfinite(float(x)) else -math.inf
-
-
-def apply_thresholds(
-    tables: SelectionTables | Any, thresholds: Mapping[str, float]
-) -> dict[str, int]:
-    """History length per channel (0 = dropped) under ``thresholds``; ``tables`` is a
-    :class:`SelectionTables` or a knnmi ``Selection``."""
-    if not isinstance(tables, SelectionTables):
-        tables = SelectionTables.from_selection(tables)
-    return decide(tables, thresholds).history_lengths
 
 
 # --------------------------------------------------------------------------------------
@@ -310,9 +114,7 @@ def check_selection_args(
     elif thresholds is not None:
         if not isinstance(thresholds, Mapping):
             raise ValueError(f"thresholds must be a dict, None or 'auto', got {thresholds!r}")
-        for key, v in thresholds.items():
-            if key not in THRESHOLD_KEYS:
-                raise ValueError(f"unknown threshold {key!r}; valid: {list(THRESHOLD_KEYS)}")
+        for key, v in threshold_values(thresholds, base={}).items():
             checks.finite(f"threshold {key}", v)
     if grid is None or grid == "default":
         return grid
@@ -532,22 +334,6 @@ def write_plots(
 # --------------------------------------------------------------------------------------
 
 
-def _selection_dict(sel: Any, tables: SelectionTables) -> dict[str, Any]:
-    """A JSON object for a selection without ``to_json`` (test doubles)."""
-    return {
-        "channel_names": list(tables.channel_names),
-        "history_lengths": {k: int(v) for k, v in dict(sel.history_lengths).items()},
-        "key_channels": list(sel.key_channels),
-        "dropped_channels": list(sel.dropped_channels),
-        "reference": tables.reference,
-        "thresholds": dict(sel.thresholds),
-        "relevance": tables.relevance,
-        "change_rate": tables.change_rate,
-        "delay_mi": tables.delay_mi,
-        "redundancy": tables.redundancy,
-    }
-
-
 def _p_values(sel: Any, d: int) -> dict[str, list[float]]:
     """Per-channel permutation p-values of an ``auto`` selection (empty otherwise).
 
@@ -569,14 +355,8 @@ def _p_values(sel: Any, d: int) -> dict[str, list[float]]:
     return out
 
 
-def _default_select() -> Callable[..., Any]:
-    """:func:`htssac.knnmi.select`, or a one-line error when the extension is missing."""
-    try:
-        from . import knnmi  # type: ignore[attr-defined]
-    except ImportError as exc:
-        raise ValueError(
-            f"the knnmi extension is not available ({exc}); build it with maturin"
-        ) from None
+def _default_select() -> Callable[..., knnmi.Selection]:
+    """:func:`htssac.knnmi.select` (tests replace it)."""
     return knnmi.select
 
 
@@ -598,7 +378,8 @@ def run_selection(
 
     ``thresholds``: ``None`` (knnmi's defaults), a dict of θ_a..θ_d, or ``"auto"``
     (permutation tests at level ``alpha``).  ``select_fn`` replaces
-    :func:`htssac.knnmi.select` (tests).  Returns a summary dict (also ``summary.json``).
+    :func:`htssac.knnmi.select` (tests); it returns a :class:`htssac.knnmi.Selection`.
+    Returns a summary dict (also ``summary.json``).
     """
     out = Path(out_dir)
     grid_spec = check_selection_args(thresholds, grid, max_delay, alpha, permutations, seed)
@@ -630,18 +411,11 @@ def run_selection(
     lengths = {str(k2): int(v) for k2, v in dict(sel.history_lengths).items()}
     layout = HistoryLayout.from_lengths(list(tables.channel_names), lengths)
 
-    # selection.json (knnmi's own JSON when it has one) and layout.json
-    if hasattr(sel, "to_json"):
-        atomic_write_text(out / "selection.json", sel.to_json())
-    else:
-        atomic_write_json(out / "selection.json", _selection_dict(sel, tables))
+    # selection.json (knnmi's JSON) and layout.json
+    atomic_write_text(out / "selection.json", sel.to_json())
     if HistoryLayout.from_json(out / "selection.json") != layout:
         raise ValueError("selection.json does not round-trip to the same history layout")
     atomic_write_text(out / "layout.json", layout.to_json())
-
-    # does the Python rule agree with knnmi's decision? (recorded, not fatal)
-    rule = decide(tables, used) if len(used) == 4 else None
-    rule_agrees = rule is not None and rule.history_lengths == lengths
 
     # per-channel table
     key = set(sel.key_channels)
@@ -657,7 +431,7 @@ def run_selection(
                 "history_length": lengths.get(name, 0),
                 "key": "yes" if name in key else "",
                 "dropped": "yes" if name in dropped else "",
-                "redundant_with": (rule.redundant_with.get(name, "") if rule else ""),
+                "redundant_with": sel.redundant_with.get(name, ""),
             }
         )
     pvalues = _p_values(sel, len(tables.channel_names))
@@ -690,7 +464,6 @@ def run_selection(
         "thresholds": used,
         "mode": "auto" if thresholds == "auto" else ("given" if thresholds else "default"),
         "history_lengths": lengths,
-        "python_rule_agrees": rule_agrees,
         "plots": plots,
         "grid_rows": len(grid_rows),
     }

@@ -10,6 +10,7 @@ use knnmi::{Algorithm, KnnmiError, Matrix, MiOptions};
 use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
+use pyo3::types::PyDict;
 
 // The extension's own allocations (every estimate's sorted columns and strips) go through
 // mimalloc, which keeps freed pages: glibc returned them to the system and faulted them
@@ -39,6 +40,16 @@ fn options(
         normalize,
         threads,
     })
+}
+
+/// Thresholds from a (θ_a, θ_b, θ_c, θ_d) tuple.
+fn manual((theta_a, theta_b, theta_c, theta_d): (f64, f64, f64, f64)) -> Thresholds {
+    Thresholds {
+        theta_a,
+        theta_b,
+        theta_c,
+        theta_d,
+    }
 }
 
 fn table<'py>(py: Python<'py>, rows: Vec<Vec<f64>>) -> PyResult<Bound<'py, PyArray2<f64>>> {
@@ -203,18 +214,7 @@ fn select_json<'py>(
             theta_d: theta_d.unwrap_or(defaults.theta_d),
         }
     } else {
-        let (a, b, c, d) = thresholds.unwrap_or((
-            defaults.theta_a,
-            defaults.theta_b,
-            defaults.theta_c,
-            defaults.theta_d,
-        ));
-        ThresholdMode::Manual(Thresholds {
-            theta_a: a,
-            theta_b: b,
-            theta_c: c,
-            theta_d: d,
-        })
+        ThresholdMode::Manual(thresholds.map_or(defaults, manual))
     };
     let opts = SelectOptions {
         max_delay,
@@ -229,23 +229,49 @@ fn select_json<'py>(
     Ok(sel.to_json())
 }
 
-/// Re-decide a Selection JSON under other thresholds (no estimate recomputed).
+/// The decision rule (`knnmi::decide`) on the four tables: a dict of per-channel lists
+/// `history_lengths`, `key`, `relevant`, `related`, `delayed` and `redundant_with` (the
+/// index of the kept channel, or None).
 #[pyfunction]
-#[pyo3(signature = (selection_json, thresholds, tiers=None))]
-fn reselect_json(
-    selection_json: &str,
+#[pyo3(signature = (relevance, change_rate, delay_mi, redundancy, reference, thresholds, tiers=None))]
+#[allow(clippy::too_many_arguments)]
+fn decide<'py>(
+    py: Python<'py>,
+    relevance: PyReadonlyArray1<'py, f64>,
+    change_rate: PyReadonlyArray1<'py, f64>,
+    delay_mi: PyReadonlyArray2<'py, f64>,
+    redundancy: PyReadonlyArray2<'py, f64>,
+    reference: usize,
     thresholds: (f64, f64, f64, f64),
     tiers: Option<Vec<usize>>,
-) -> PyResult<String> {
-    let sel = knnmi::Selection::from_json(selection_json).map_err(to_py)?;
-    let (a, b, c, d) = thresholds;
-    let t = Thresholds {
-        theta_a: a,
-        theta_b: b,
-        theta_c: c,
-        theta_d: d,
+) -> PyResult<Bound<'py, PyDict>> {
+    let rows = |a: &PyReadonlyArray2<'py, f64>| -> Vec<Vec<f64>> {
+        a.as_array().outer_iter().map(|row| row.to_vec()).collect()
     };
-    Ok(sel.with_thresholds(t, tiers).map_err(to_py)?.to_json())
+    let tables = knnmi::Tables {
+        reference,
+        relevance: relevance.as_array().to_vec(),
+        change_rate: change_rate.as_array().to_vec(),
+        delay_mi: rows(&delay_mi),
+        redundancy: rows(&redundancy),
+    };
+    let d = knnmi::decide(&tables, &manual(thresholds), tiers.as_deref()).map_err(to_py)?;
+    let out = PyDict::new(py);
+    out.set_item("history_lengths", d.history_lengths)?;
+    out.set_item("key", d.key)?;
+    out.set_item("relevant", d.relevant)?;
+    out.set_item("related", d.related)?;
+    out.set_item("delayed", d.delayed)?;
+    out.set_item("redundant_with", d.redundant_with)?;
+    Ok(out)
+}
+
+/// The text table of a Selection JSON (the one renderer, also `knnmi select`'s output).
+#[pyfunction]
+fn render_selection(selection_json: &str) -> PyResult<String> {
+    Ok(knnmi::Selection::from_json(selection_json)
+        .map_err(to_py)?
+        .render())
 }
 
 /// Permutation test of I(X; Y): (estimate, p_value, [(q, value)], null array).
@@ -304,7 +330,8 @@ fn _knnmi(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(delay_mi, m)?)?;
     m.add_function(wrap_pyfunction!(redundancy, m)?)?;
     m.add_function(wrap_pyfunction!(select_json, m)?)?;
-    m.add_function(wrap_pyfunction!(reselect_json, m)?)?;
+    m.add_function(wrap_pyfunction!(decide, m)?)?;
+    m.add_function(wrap_pyfunction!(render_selection, m)?)?;
     m.add_function(wrap_pyfunction!(permutation_test, m)?)?;
     m.add_function(wrap_pyfunction!(cli_main, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;

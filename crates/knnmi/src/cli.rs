@@ -15,7 +15,7 @@ use clap::error::ErrorKind;
 use clap::{Args, Parser, Subcommand};
 
 use crate::io::{load_table, Table, TableKind};
-use crate::select::{select, SelectOptions, Selection, ThresholdMode, Thresholds};
+use crate::select::{select, SelectOptions, ThresholdMode, Thresholds};
 use crate::{conditional_mutual_info, mutual_info, Algorithm, KnnmiError, Matrix, MiOptions};
 
 const ABOUT: &str = "Exact, fast KSG k-nearest-neighbour mutual information and feature selection";
@@ -467,44 +467,88 @@ fn finite_or_null(v: f64) -> serde_json::Value {
     serde_json::Number::from_f64(v).map_or(serde_json::Value::Null, serde_json::Value::Number)
 }
 
-fn check_finite_arg(name: &str, v: Option<f64>) -> Result<(), Failure> {
-    match v {
-        Some(x) if !x.is_finite() => Err(Failure::usage(format!(
-            "--{name} must be a finite number, got {x}"
-        ))),
-        _ => Ok(()),
+impl SelectArgs {
+    /// Refuses bad option values before the table is read.
+    fn check(&self) -> Result<(), Failure> {
+        if let Some(out) = self.json_file() {
+            // the selection written over its own input would lose the data
+            let same = |p: &Path| std::fs::canonicalize(p).ok();
+            if same(out).is_some() && same(out) == same(&self.file) {
+                return Err(Failure::Usage(format!(
+                    "--json {} is the input file; write the selection elsewhere",
+                    out.display()
+                )));
+            }
+        }
+        for (name, v) in [
+            ("theta-a", self.theta_a),
+            ("theta-b", self.theta_b),
+            ("theta-c", self.theta_c),
+            ("theta-d", self.theta_d),
+        ] {
+            if !v.is_finite() {
+                return Err(Failure::usage(format!(
+                    "--{name} must be a finite number, got {v}"
+                )));
+            }
+        }
+        if self.auto && !(self.alpha > 0.0 && self.alpha < 1.0) {
+            return Err(Failure::usage(format!(
+                "--alpha must lie strictly between 0 and 1, got {}",
+                self.alpha
+            )));
+        }
+        Ok(())
+    }
+
+    /// The library's options: given thresholds or --auto, tiers sorted and deduplicated.
+    fn options(&self, mi: MiOptions) -> SelectOptions {
+        let mode = if self.auto {
+            ThresholdMode::Auto {
+                alpha: self.alpha,
+                permutations: self.permutations,
+                seed: self.seed,
+                theta_d: self.theta_d,
+            }
+        } else {
+            ThresholdMode::Manual(Thresholds {
+                theta_a: self.theta_a,
+                theta_b: self.theta_b,
+                theta_c: self.theta_c,
+                theta_d: self.theta_d,
+            })
+        };
+        let tiers = self.tiers.as_ref().map(|t| {
+            let mut t = t.clone();
+            t.sort_unstable();
+            t.dedup();
+            t
+        });
+        SelectOptions {
+            max_delay: self.max_delay,
+            mode,
+            mi,
+            block_length: self.block_length,
+            tiers,
+        }
+    }
+
+    /// The JSON output file, unless there is none or it is standard output ("-").
+    fn json_file(&self) -> Option<&Path> {
+        self.json.as_deref().filter(|p| *p != Path::new("-"))
     }
 }
 
-fn cmd_select(a: &SelectArgs) -> Result<String, Failure> {
-    let mi = a.estimator.options()?;
-    if let Some(out) = a.json.as_deref() {
-        // the selection written over its own input would lose the data
-        let same = |p: &Path| std::fs::canonicalize(p).ok();
-        if out != Path::new("-") && same(out).is_some() && same(out) == same(&a.file) {
-            return Err(Failure::Usage(format!(
-                "--json {} is the input file; write the selection elsewhere",
-                out.display()
-            )));
-        }
-    }
-    for (name, v) in [
-        ("theta-a", Some(a.theta_a)),
-        ("theta-b", Some(a.theta_b)),
-        ("theta-c", Some(a.theta_c)),
-        ("theta-d", Some(a.theta_d)),
-    ] {
-        check_finite_arg(name, v)?;
-    }
-    if a.auto && !(a.alpha > 0.0 && a.alpha < 1.0) {
-        return Err(Failure::usage(format!(
-            "--alpha must lie strictly between 0 and 1, got {}",
-            a.alpha
-        )));
-    }
-    let table = load(&a.file)?;
-    let replay = table.kind == TableKind::ReplayNpz;
+/// The columns of the table that `knnmi select` uses.
+struct SelectColumns {
+    target: usize,
+    episode: Option<usize>,
+    channels: Vec<usize>,
+}
 
+/// Resolves --target, --episode and --channels (with the replay .npz defaults).
+fn select_columns(table: &Table, a: &SelectArgs) -> Result<SelectColumns, Failure> {
+    let replay = table.kind == TableKind::ReplayNpz;
     let target_spec = match (&a.target, replay) {
         (Some(t), _) => t.clone(),
         (None, true) => "reward".to_string(),
@@ -516,25 +560,25 @@ fn cmd_select(a: &SelectArgs) -> Result<String, Failure> {
             )))
         }
     };
-    let target = one_column(&table, &target_spec, "--target", &a.file)?;
+    let target = one_column(table, &target_spec, "--target", &a.file)?;
     let episode_spec = match (&a.episode, replay) {
         (Some(e), _) => Some(e.clone()),
         (None, true) if table.names.iter().any(|n| n == "episode") => Some("episode".into()),
         _ => None,
     };
-    let episode_col = match &episode_spec {
-        Some(spec) => Some(one_column(&table, spec, "--episode", &a.file)?),
+    let episode = match &episode_spec {
+        Some(spec) => Some(one_column(table, spec, "--episode", &a.file)?),
         None => None,
     };
-    if episode_col == Some(target) {
+    if episode == Some(target) {
         return Err(Failure::usage(
             "--episode and --target name the same column",
         ));
     }
     let channels: Vec<usize> = match &a.channels {
         Some(spec) => {
-            let c = columns(&table, spec, "--channels", &a.file)?;
-            for (col, flag) in [(Some(target), "target"), (episode_col, "episode")] {
+            let c = columns(table, spec, "--channels", &a.file)?;
+            for (col, flag) in [(Some(target), "target"), (episode, "episode")] {
                 if let Some(col) = col.filter(|col| c.contains(col)) {
                     return Err(Failure::usage(format!(
                         "--channels includes the {flag} column '{}'",
@@ -545,7 +589,7 @@ fn cmd_select(a: &SelectArgs) -> Result<String, Failure> {
             c
         }
         None => (0..table.ncols())
-            .filter(|&j| j != target && Some(j) != episode_col)
+            .filter(|&j| j != target && Some(j) != episode)
             .collect(),
     };
     if channels.is_empty() {
@@ -554,72 +598,53 @@ fn cmd_select(a: &SelectArgs) -> Result<String, Failure> {
             a.file.display()
         )));
     }
-    let names = table.names_of(&channels);
-    let x = matrix(&table, &channels)?;
-    let r = table.columns[target].clone();
-    let episode = match episode_col {
+    Ok(SelectColumns {
+        target,
+        episode,
+        channels,
+    })
+}
+
+fn cmd_select(a: &SelectArgs) -> Result<String, Failure> {
+    let mi = a.estimator.options()?;
+    a.check()?;
+    let table = load(&a.file)?;
+    let cols = select_columns(&table, a)?;
+    let x = matrix(&table, &cols.channels)?;
+    let episode = match cols.episode {
         Some(c) => Some(table.integer_column(c).map_err(Failure::Input)?),
         None => None,
     };
+    let names = table.names_of(&cols.channels);
+    let r = &table.columns[cols.target];
+    let sel = select(&x, r, Some(names), episode.as_deref(), &a.options(mi))?;
 
-    let mode = if a.auto {
-        ThresholdMode::Auto {
-            alpha: a.alpha,
-            permutations: a.permutations,
-            seed: a.seed,
-            theta_d: a.theta_d,
-        }
-    } else {
-        ThresholdMode::Manual(Thresholds {
-            theta_a: a.theta_a,
-            theta_b: a.theta_b,
-            theta_c: a.theta_c,
-            theta_d: a.theta_d,
-        })
-    };
-    let tiers = a.tiers.as_ref().map(|t| {
-        let mut t = t.clone();
-        t.sort_unstable();
-        t.dedup();
-        t
-    });
-    let opts = SelectOptions {
-        max_delay: a.max_delay,
-        mode,
-        mi,
-        block_length: a.block_length,
-        tiers,
-    };
-    let sel = select(&x, &r, Some(names), episode.as_deref(), &opts)?;
-
-    let json_to_stdout = a.json.as_deref() == Some(Path::new("-"));
-    if let Some(out) = a.json.as_deref().filter(|_| !json_to_stdout) {
-        write_atomically(out, &sel.to_json())?;
-    }
-    if json_to_stdout {
+    if a.json.as_deref() == Some(Path::new("-")) {
         let mut s = sel.to_json();
         if !s.ends_with('\n') {
             s.push('\n');
         }
         return Ok(s);
     }
-    let episodes = episode.as_ref().map(|e| count_runs(e));
+    if let Some(out) = a.json_file() {
+        write_atomically(out, &sel.to_json())?;
+    }
+    let episodes = match (cols.episode, &episode) {
+        (Some(c), Some(e)) => format!("{} episodes (column '{}')", count_runs(e), table.names[c]),
+        _ => "one episode".to_string(),
+    };
     let mut text = format!(
-        "{}: N={}, {} channels, target '{}', {}, max delay {}, k={}, KSG-{}\n\n",
+        "{}: N={}, {} channels, target '{}', {episodes}, max delay {}, k={}, KSG-{}\n\n",
         a.file.display(),
         table.nrows(),
         sel.channel_names.len(),
-        table.names[target],
-        match (episode_col, episodes) {
-            (Some(c), Some(n)) => format!("{n} episodes (column '{}')", table.names[c]),
-            _ => "one episode".to_string(),
-        },
+        table.names[cols.target],
         sel.max_delay,
         sel.k,
         sel.algorithm.number()
     );
-    text.push_str(&render_selection(&sel));
-    if let Some(out) = a.json.as_deref().filter(|_| !json_to_stdout) {
+    text.push_str(&sel.render());
+    if let Some(out) = a.json_file() {
         let _ = writeln!(text, "selection written to {}", out.display());
     }
     Ok(text)
@@ -631,148 +656,6 @@ fn count_runs(ids: &[i64]) -> usize {
         return 0;
     }
     1 + ids.windows(2).filter(|w| w[0] != w[1]).count()
-}
-
-/// The per-channel decision table and the summary line.
-pub fn render_selection(sel: &Selection) -> String {
-    let d = sel.channel_names.len();
-    let auto = sel.auto.is_some();
-    let mut rows: Vec<Vec<String>> = Vec::with_capacity(d);
-    for i in 0..d {
-        let name = &sel.channel_names[i];
-        let (peak, lag) = sel
-            .delay_mi
-            .iter()
-            .enumerate()
-            .filter_map(|(lag, row)| row.get(i).map(|&v| (v, lag)))
-            .fold((f64::NEG_INFINITY, 0), |best, (v, lag)| {
-                if v > best.0 {
-                    (v, lag)
-                } else {
-                    best
-                }
-            });
-        let length = sel.history_lengths.get(i).copied().unwrap_or(0);
-        let decision = if sel.key_channels.contains(name) {
-            "key".to_string()
-        } else if length == 0 {
-            match sel.redundant_with.get(i).and_then(Option::as_ref) {
-                Some(other) => format!("dropped (redundant with {other})"),
-                None => "dropped".to_string(),
-            }
-        } else {
-            "kept".to_string()
-        };
-        let change = if *name == sel.reference {
-            "ref".to_string()
-        } else {
-            num(sel.change_rate.get(i).copied())
-        };
-        let mut row = vec![
-            name.clone(),
-            num(sel.relevance.get(i).copied()),
-            change,
-            num(peak.is_finite().then_some(peak)),
-            if peak.is_finite() {
-                lag.to_string()
-            } else {
-                "-".into()
-            },
-            length.to_string(),
-        ];
-        if let Some(details) = &sel.auto {
-            // Max-statistic adjusted p-values of (a) and of (c) at the peak lag.
-            row.push(pval(details.relevance_p.get(i).copied()));
-            row.push(pval(
-                details
-                    .delay_mi_p
-                    .get(lag)
-                    .and_then(|r| r.get(i))
-                    .copied()
-                    .filter(|_| peak.is_finite()),
-            ));
-        }
-        row.push(decision);
-        rows.push(row);
-    }
-    let mut header = vec![
-        "channel",
-        "relevance",
-        "change rate",
-        "peak delay MI",
-        "lag",
-        "L",
-    ];
-    if auto {
-        header.extend(["p(a)", "p(c)"]);
-    }
-    header.push("decision");
-    let mut widths: Vec<usize> = header.iter().map(|h| h.chars().count()).collect();
-    for row in &rows {
-        for (w, cell) in widths.iter_mut().zip(row) {
-            *w = (*w).max(cell.chars().count());
-        }
-    }
-    let mut text = String::new();
-    let line = |cells: &[&str], text: &mut String| {
-        let mut l = String::new();
-        for (j, cell) in cells.iter().enumerate() {
-            let pad = widths[j].saturating_sub(cell.chars().count());
-            if j > 0 {
-                l.push_str("  ");
-            }
-            // Names and decisions left-aligned, numbers right-aligned.
-            if j == 0 || j == cells.len() - 1 {
-                l.push_str(cell);
-                l.extend(std::iter::repeat_n(' ', pad));
-            } else {
-                l.extend(std::iter::repeat_n(' ', pad));
-                l.push_str(cell);
-            }
-        }
-        text.push_str(l.trim_end());
-        text.push('\n');
-    };
-    line(&header, &mut text);
-    for row in &rows {
-        let cells: Vec<&str> = row.iter().map(String::as_str).collect();
-        line(&cells, &mut text);
-    }
-    let kept = sel.history_lengths.iter().filter(|&&l| l > 0).count();
-    let t = &sel.thresholds;
-    let _ = writeln!(
-        text,
-        "\nkept {kept} of {d} channels ({} key), dropped {}; input width {} \
-         (uniform {}-step history: {}); thresholds ({}): theta_a={:.4} theta_b={:.4} \
-         theta_c={:.4} theta_d={:.4}; reference channel: {}",
-        sel.key_channels.len(),
-        d - kept,
-        sel.width(),
-        sel.max_delay + 1,
-        d * (sel.max_delay + 1),
-        if auto { "auto, family-wise" } else { "manual" },
-        t.theta_a,
-        t.theta_b,
-        t.theta_c,
-        t.theta_d,
-        sel.reference
-    );
-    text
-}
-
-fn pval(v: Option<f64>) -> String {
-    match v {
-        Some(p) if p.is_finite() => format!("{p:.3}"),
-        _ => "-".into(),
-    }
-}
-
-fn num(v: Option<f64>) -> String {
-    match v {
-        Some(x) if x.is_finite() => format!("{x:.4}"),
-        Some(x) => x.to_string(),
-        None => "-".into(),
-    }
 }
 
 /// Writes `text` to a temporary file beside `path`, then renames it into place.

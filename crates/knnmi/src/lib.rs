@@ -24,6 +24,7 @@ pub mod matrix;
 pub mod pair;
 pub mod parallel;
 pub mod permutation;
+pub mod render;
 pub mod search;
 pub mod select;
 pub mod strips;
@@ -33,4 +34,6 @@ pub use conditions::{change_rate, delay_mi, redundancy, relevance, ChangeRate};
 pub use error::{KnnmiError, Result};
 pub use ksg::{conditional_mutual_info, mutual_info, Algorithm, MiOptions};
 pub use matrix::Matrix;
-pub use select::{select, SelectOptions, Selection, ThresholdMode, Thresholds};
+pub use select::{
+    decide, select, Decisions, SelectOptions, Selection, Tables, ThresholdMode, Thresholds,
+};

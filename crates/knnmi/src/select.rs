@@ -1,13 +1,18 @@
 //! `select`: the four conditions and their thresholds turned into a per-channel decision
 //! and history length (DESIGN.md "The four decision conditions").
 //!
-//! Rule, per channel i (relevance a_i, change rate b_i, delay curve D_i(d), redundancy):
+//! [`decide`] is the rule, the one place it is written: [`select`],
+//! [`Selection::with_thresholds`] and the Python package all call it. Per channel i
+//! (relevance a_i, change rate b_i, delay curve D_i(d), redundancy):
+//! * (a) relevant when a_i ≥ θ_a; (b) related when b_i > θ_b (the reference is related);
+//!   (c) delayed when some D_i(d) ≥ θ_c;
 //! * history length L_i = 1 + the largest d with D_i(d) ≥ θ_c, or 1 when none reaches
-//!   θ_c (the current value is always kept); optional tiers round L_i up to the next tier;
-//! * redundancy: channels are visited by decreasing relevance; a channel whose MI with an
-//!   already kept channel is ≥ θ_d is dropped (L = 0) as redundant with it;
-//! * key channels are kept ones with a_i ≥ θ_a, b_i > θ_b (the reference passes (b)) and
-//!   max_d D_i(d) ≥ θ_c.
+//!   θ_c (the current value is always kept); optional tiers round L_i up to the next tier
+//!   (the last tier caps it);
+//! * (d) redundancy: channels are visited by decreasing relevance (ties and NaN: see
+//!   [`decide`]); a channel whose MI with an already kept channel is ≥ θ_d is dropped
+//!   (L = 0) as redundant with the first such kept channel;
+//! * key channels are relevant, related and delayed, and not redundant.
 //!
 //! Automatic thresholds (`ThresholdMode::Auto`): θ_a, θ_b and θ_c are the (1 − α)
 //! quantiles of the permutation null of the *largest* statistic of each family (all
@@ -15,6 +20,8 @@
 //! family-wise error rate at α: a channel of pure noise is called key, or given history,
 //! with probability at most α. Rewards are block-shuffled within episodes. θ_d stays as
 //! given: redundancy is an effect size, not a significance question.
+
+use std::cmp::Ordering;
 
 use serde::{Deserialize, Serialize};
 
@@ -204,14 +211,25 @@ impl Selection {
     }
 
     /// The same tables decided again under other thresholds (and tiers): no estimate is
-    /// recomputed, so a threshold grid (the paper's Table 6) costs nothing.
+    /// recomputed, so a threshold grid (the paper's Table 6) costs nothing. The result is
+    /// a manual selection (no permutation details).
     pub fn with_thresholds(
         &self,
         thresholds: Thresholds,
         tiers: Option<Vec<usize>>,
     ) -> Result<Selection> {
-        thresholds.validate()?;
-        check_tiers(tiers.as_deref())?;
+        let decisions = decide(&self.tables()?, &thresholds, tiers.as_deref())?;
+        Ok(Selection {
+            thresholds,
+            tiers,
+            auto: None,
+            ..self.clone()
+        }
+        .decided(decisions))
+    }
+
+    /// The four tables, with the reference as an index (checked: see [`Tables::check`]).
+    pub fn tables(&self) -> Result<Tables> {
         let reference = self
             .channel_names
             .iter()
@@ -224,28 +242,42 @@ impl Selection {
             delay_mi: self.delay_mi.clone(),
             redundancy: self.redundancy.clone(),
         };
-        let (history_lengths, key, redundant_with) =
-            apply_thresholds(&tables, &thresholds, tiers.as_deref());
+        tables.check()?;
+        if tables.relevance.len() != self.channel_names.len() {
+            return Err(KnnmiError::InvalidArgument(format!(
+                "the tables have {} channels but the selection names {}",
+                tables.relevance.len(),
+                self.channel_names.len()
+            )));
+        }
+        Ok(tables)
+    }
+
+    /// This selection with `decisions` (in column order) as its per-channel outcome.
+    fn decided(mut self, decisions: Decisions) -> Selection {
         let names = &self.channel_names;
-        Ok(Selection {
-            key_channels: (0..names.len())
-                .filter(|&i| key[i])
-                .map(|i| names[i].clone())
-                .collect(),
-            dropped_channels: (0..names.len())
-                .filter(|&i| history_lengths[i] == 0)
-                .map(|i| names[i].clone())
-                .collect(),
-            redundant_with: redundant_with
+        let pick = |flags: &[bool]| -> Vec<String> {
+            names
                 .iter()
-                .map(|w| w.map(|j| names[j].clone()))
-                .collect(),
-            history_lengths,
-            thresholds,
-            tiers,
-            auto: None,
-            ..self.clone()
-        })
+                .zip(flags)
+                .filter(|(_, &f)| f)
+                .map(|(n, _)| n.clone())
+                .collect()
+        };
+        let dropped: Vec<bool> = decisions
+            .redundant_with
+            .iter()
+            .map(Option::is_some)
+            .collect();
+        self.key_channels = pick(&decisions.key);
+        self.dropped_channels = pick(&dropped);
+        self.redundant_with = decisions
+            .redundant_with
+            .iter()
+            .map(|w| w.map(|j| names[j].clone()))
+            .collect();
+        self.history_lengths = decisions.history_lengths;
+        self
     }
 
     /// The JSON form (`format`, `channel_names`, `history_lengths` as an object in channel
@@ -318,18 +350,7 @@ impl Selection {
                 })?;
             history_lengths.push(l as usize);
         }
-        let shape_ok = w.relevance.len() == d
-            && w.change_rate.len() == d
-            && w.delay_mi.len() == w.max_delay + 1
-            && w.delay_mi.iter().all(|r| r.len() == d)
-            && w.redundancy.len() == d
-            && w.redundancy.iter().all(|r| r.len() == d);
-        if !shape_ok {
-            return Err(KnnmiError::Input(
-                "selection JSON tables do not match its channel list".into(),
-            ));
-        }
-        Ok(Selection {
+        let sel = Selection {
             redundant_with: w
                 .channel_names
                 .iter()
@@ -360,7 +381,20 @@ impl Selection {
             n_samples: w.n_samples,
             tiers: w.tiers,
             auto: w.auto,
-        })
+        };
+        let bad = |m: String| Err(KnnmiError::Input(format!("selection JSON: {m}")));
+        if let Err(e) = sel.tables() {
+            return bad(e.to_string());
+        }
+        if sel.delay_mi.len() != sel.max_delay + 1 {
+            return bad(format!(
+                "delay_mi has {} rows but max_delay is {} (one row per delay 0..={})",
+                sel.delay_mi.len(),
+                sel.max_delay,
+                sel.max_delay
+            ));
+        }
+        Ok(sel)
     }
 }
 
@@ -369,53 +403,136 @@ impl Selection {
 pub struct Tables {
     /// Index of the change-rate reference.
     pub reference: usize,
-    /// (a).
+    /// (a), one entry per channel.
     pub relevance: Vec<f64>,
-    /// (b).
+    /// (b), one entry per channel.
     pub change_rate: Vec<f64>,
-    /// (c), (max_delay + 1) × d.
+    /// (c), (max_delay + 1) rows × d channels.
     pub delay_mi: Vec<Vec<f64>>,
-    /// (d), d × d.
+    /// (d), d × d (the diagonal is not read; NaN there is the convention).
     pub redundancy: Vec<Vec<f64>>,
 }
 
-/// Decisions from tables and thresholds: (history lengths, key flags, redundant-with).
-pub fn apply_thresholds(
+impl Tables {
+    /// The number of channels.
+    pub fn n_channels(&self) -> usize {
+        self.relevance.len()
+    }
+
+    /// Checks that the tables agree in shape (d channels everywhere, at least one delay
+    /// row) and that the reference is one of the channels. Values are not checked: NaN
+    /// and ±inf are allowed and have the meaning given in [`decide`].
+    pub fn check(&self) -> Result<()> {
+        let d = self.n_channels();
+        let bad = |m: String| Err(KnnmiError::InvalidArgument(m));
+        if d == 0 {
+            return bad("the tables have no channels (relevance is empty)".into());
+        }
+        if self.change_rate.len() != d {
+            return bad(format!(
+                "change_rate has {} entries but relevance has {d} (one per channel)",
+                self.change_rate.len()
+            ));
+        }
+        if self.delay_mi.is_empty() {
+            return bad("delay_mi has no rows (it needs one per delay 0..=max_delay)".into());
+        }
+        if let Some((lag, row)) = self.delay_mi.iter().enumerate().find(|(_, r)| r.len() != d) {
+            return bad(format!(
+                "delay_mi row {lag} has {} entries but there are {d} channels",
+                row.len()
+            ));
+        }
+        if self.redundancy.len() != d {
+            return bad(format!(
+                "redundancy has {} rows but there are {d} channels (it is d × d)",
+                self.redundancy.len()
+            ));
+        }
+        if let Some((i, row)) = self
+            .redundancy
+            .iter()
+            .enumerate()
+            .find(|(_, r)| r.len() != d)
+        {
+            return bad(format!(
+                "redundancy row {i} has {} entries but there are {d} channels (it is d × d)",
+                row.len()
+            ));
+        }
+        if self.reference >= d {
+            return bad(format!(
+                "reference index {} is out of range for {d} channels",
+                self.reference
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The per-channel outcome of the four conditions under one threshold setting, in
+/// column order.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Decisions {
+    /// History length: 0 when dropped as redundant, otherwise at least 1 (after tiers).
+    pub history_lengths: Vec<usize>,
+    /// Key: relevant, related and delayed, and not redundant.
+    pub key: Vec<bool>,
+    /// (a) relevance ≥ θ_a.
+    pub relevant: Vec<bool>,
+    /// (b) change rate > θ_b; the reference is related.
+    pub related: Vec<bool>,
+    /// (c) some D_i(d) ≥ θ_c.
+    pub delayed: Vec<bool>,
+    /// (d) the more relevant kept channel this one is redundant with (it is then dropped).
+    pub redundant_with: Vec<Option<usize>>,
+}
+
+/// The decision rule of DESIGN.md on `tables` under `thresholds` and optional `tiers`
+/// (see the module documentation); every caller of the rule goes through here.
+///
+/// Non-finite entries compare as IEEE numbers: NaN meets no threshold and is not
+/// redundant with anything, +inf meets every threshold. For the redundancy order,
+/// channels are sorted by decreasing relevance with NaN last; equal relevances (and
+/// NaNs) keep column order, so the earlier channel counts as the more relevant.
+///
+/// Errors: a threshold that is not finite, tiers that are not increasing lengths ≥ 1,
+/// tables whose shapes disagree, a reference out of range.
+pub fn decide(
     tables: &Tables,
     thresholds: &Thresholds,
     tiers: Option<&[usize]>,
-) -> (Vec<usize>, Vec<bool>, Vec<Option<usize>>) {
-    let d = tables.relevance.len();
-    let peak: Vec<f64> = (0..d)
-        .map(|i| {
-            tables
-                .delay_mi
-                .iter()
-                .map(|row| row[i])
-                .fold(f64::NEG_INFINITY, f64::max)
-        })
+) -> Result<Decisions> {
+    thresholds.validate()?;
+    check_tiers(tiers)?;
+    tables.check()?;
+    let d = tables.n_channels();
+    let lag_rows = &tables.delay_mi;
+    let relevant: Vec<bool> = tables
+        .relevance
+        .iter()
+        .map(|&v| v >= thresholds.theta_a)
         .collect();
-    let mut lengths: Vec<usize> = (0..d)
+    let related: Vec<bool> = (0..d)
+        .map(|i| i == tables.reference || tables.change_rate[i] > thresholds.theta_b)
+        .collect();
+    // the largest delay at which D_i(d) reaches θ_c, if any
+    let last_lag: Vec<Option<usize>> = (0..d)
         .map(|i| {
-            let last = (0..tables.delay_mi.len())
+            (0..lag_rows.len())
                 .rev()
-                .find(|&lag| tables.delay_mi[lag][i] >= thresholds.theta_c);
-            let l = last.map_or(1, |lag| lag + 1);
-            match tiers {
-                Some(t) if !t.is_empty() => {
-                    *t.iter().find(|&&v| v >= l).unwrap_or(t.last().unwrap())
-                }
-                _ => l,
-            }
+                .find(|&lag| lag_rows[lag][i] >= thresholds.theta_c)
         })
         .collect();
+    let delayed: Vec<bool> = last_lag.iter().map(Option::is_some).collect();
+
     let mut order: Vec<usize> = (0..d).collect();
-    order.sort_by(|&a, &b| {
-        tables.relevance[b]
-            .total_cmp(&tables.relevance[a])
-            .then(a.cmp(&b))
+    let rel = &tables.relevance;
+    order.sort_by(|&a, &b| match (rel[a].is_nan(), rel[b].is_nan()) {
+        (false, false) => rel[b].partial_cmp(&rel[a]).unwrap_or(Ordering::Equal),
+        (nan_a, nan_b) => nan_a.cmp(&nan_b),
     });
-    let mut kept: Vec<usize> = Vec::new();
+    let mut kept: Vec<usize> = Vec::with_capacity(d);
     let mut redundant_with = vec![None; d];
     for &i in &order {
         match kept
@@ -426,17 +543,34 @@ pub fn apply_thresholds(
             None => kept.push(i),
         }
     }
-    let mut key = vec![false; d];
-    for i in 0..d {
-        if redundant_with[i].is_some() {
-            lengths[i] = 0;
-            continue;
-        }
-        key[i] = tables.relevance[i] >= thresholds.theta_a
-            && (i == tables.reference || tables.change_rate[i] > thresholds.theta_b)
-            && peak[i] >= thresholds.theta_c;
-    }
-    (lengths, key, redundant_with)
+
+    let history_lengths = (0..d)
+        .map(|i| {
+            if redundant_with[i].is_some() {
+                return 0;
+            }
+            let l = last_lag[i].map_or(1, |lag| lag + 1);
+            match tiers {
+                Some(t) => t
+                    .iter()
+                    .copied()
+                    .find(|&v| v >= l)
+                    .unwrap_or(t[t.len() - 1]),
+                None => l,
+            }
+        })
+        .collect();
+    let key = (0..d)
+        .map(|i| redundant_with[i].is_none() && relevant[i] && related[i] && delayed[i])
+        .collect();
+    Ok(Decisions {
+        history_lengths,
+        key,
+        relevant,
+        related,
+        delayed,
+        redundant_with,
+    })
 }
 
 fn check_tiers(tiers: Option<&[usize]>) -> Result<()> {
@@ -560,24 +694,14 @@ pub fn select(
                 mi,
             ),
         };
-        let (history_lengths, key, redundant_with) =
-            apply_thresholds(&tables, &thresholds, opts.tiers.as_deref());
+        let decisions = decide(&tables, &thresholds, opts.tiers.as_deref())?;
         Ok(Selection {
-            key_channels: (0..d)
-                .filter(|&i| key[i])
-                .map(|i| names[i].clone())
-                .collect(),
-            dropped_channels: (0..d)
-                .filter(|&i| history_lengths[i] == 0)
-                .map(|i| names[i].clone())
-                .collect(),
-            redundant_with: redundant_with
-                .iter()
-                .map(|w| w.map(|j| names[j].clone()))
-                .collect(),
+            key_channels: Vec::new(),
+            dropped_channels: Vec::new(),
+            redundant_with: Vec::new(),
+            history_lengths: Vec::new(),
             reference: names[reference].clone(),
             channel_names: names,
-            history_lengths,
             thresholds,
             relevance: tables.relevance,
             change_rate: tables.change_rate,
@@ -589,7 +713,8 @@ pub fn select(
             n_samples: x.nrows(),
             tiers: opts.tiers.clone(),
             auto,
-        })
+        }
+        .decided(decisions))
     })
 }
 
