@@ -281,21 +281,20 @@ fn json_round_trip_and_checked_tables() {
         back.tables().unwrap().reference,
         sel.tables().unwrap().reference
     );
-    // serde_json's default float parser may miss by one ulp (its `float_roundtrip`
-    // feature makes it exact), so the tables are compared to 1e-15 relative here
-    let close = |a: &[f64], b: &[f64]| {
+    // exact: serde_json's `float_roundtrip` feature reads back every f64 it wrote
+    let same = |a: &[f64], b: &[f64]| {
         a.len() == b.len()
-            && a.iter().zip(b).all(|(x, y)| {
-                (x.is_nan() && y.is_nan()) || (x - y).abs() <= 1e-15 * x.abs().max(y.abs())
-            })
+            && a.iter()
+                .zip(b)
+                .all(|(x, y)| (x.is_nan() && y.is_nan()) || x.to_bits() == y.to_bits())
     };
-    assert!(close(&back.relevance, &sel.relevance));
-    assert!(close(&back.change_rate, &sel.change_rate));
+    assert!(same(&back.relevance, &sel.relevance));
+    assert!(same(&back.change_rate, &sel.change_rate));
     for (a, b) in back.delay_mi.iter().zip(&sel.delay_mi) {
-        assert!(close(a, b));
+        assert!(same(a, b));
     }
     for (a, b) in back.redundancy.iter().zip(&sel.redundancy) {
-        assert!(close(a, b));
+        assert!(same(a, b));
     }
 
     let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
