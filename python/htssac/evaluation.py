@@ -649,7 +649,7 @@ def evaluate_run(
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     if policy is None:
-        from htssac.training import load_policy
+        from htssac.training.policy import load_policy
 
         policy = load_policy(run)
     meta = {"run": str(run), "algo": getattr(policy, "algo", None)}
