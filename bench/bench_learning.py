@@ -27,6 +27,8 @@ Usage::
     OMP_NUM_THREADS=1 python bench/bench_learning.py --config configs/paper.toml \\
         --methods sac,sb3-sac --seeds 0,1,2 --steps 150000 --jobs 2 --out docs/learning/ttw
     python bench/bench_learning.py --out docs/learning/ttw --report-only
+    python bench/bench_learning.py --config configs/paper.toml --out docs/learning/ttw \\
+        --reevaluate --final-episodes 10   # the final policies again, on 10 runs each
 """
 
 from __future__ import annotations
@@ -61,6 +63,12 @@ SB3_SETTINGS = {
     "hidden_sizes": [256, 256],
 }
 """Overrides that turn htssac's SAC into Stable-Baselines3's settings."""
+
+FINAL_EVAL_SEED = 100
+"""Seed of the final evaluation's episode 0 (then +1, ...)."""
+
+SB3_MODEL = "sb3_model.zip"
+"""Stable-Baselines3's saved model in its run folder (a checkpoint: never committed)."""
 
 CURVE_COLUMNS = ("method", "seed", "step", "wall_s", "speed", "steps_survived", "fell", "walks")
 RESULT_FILE = "result.json"
@@ -111,20 +119,31 @@ def _curve_from_metrics(run_dir: Path, method: str, seed: int) -> list[dict[str,
 
 
 def _run_htssac(method: str, seed: int, args: argparse.Namespace, run_dir: Path) -> list[dict]:
-    from htssac.evaluation import evaluate_run
     from htssac.training import train
 
     cfg = _htssac_config(method, seed, args)
     resume = (run_dir / "config.json").is_file()
     train(cfg, run_dir, resume=resume)
-    evaluate_run(run_dir, terrains="all", steps=1000, out_dir=run_dir / "eval", log=None)
+    evaluate_final(run_dir, args.final_episodes)
     return _curve_from_metrics(run_dir, method, seed)
+
+
+def evaluate_final(run_dir: Path, episodes: int, policy: Any = None) -> None:
+    """The final policy on the four terrains, ``episodes`` 1000-step runs each, on episode
+    seeds that no training-time evaluation used."""
+    from htssac.evaluation import evaluate_run
+
+    evaluate_run(
+        run_dir, terrains="all", steps=1000, episodes=episodes, seed=FINAL_EVAL_SEED,
+        out_dir=run_dir / "eval", policy=policy, log=None,
+    )  # fmt: skip
 
 
 class SB3Policy:
     """A Stable-Baselines3 model as the policy callable that htssac's evaluation takes."""
 
     layout = None
+    algo = SB3_METHOD
 
     def __init__(self, model: Any, env_kwargs: dict[str, Any]) -> None:
         self.model = model
@@ -142,11 +161,11 @@ def _run_sb3(seed: int, args: argparse.Namespace, run_dir: Path) -> list[dict]:
     from stable_baselines3.common.callbacks import BaseCallback
 
     import htssac  # noqa: F401  (registers the environment)
-    from htssac.evaluation import evaluate_policy, rollout, walks
+    from htssac.evaluation import rollout, walks
     from htssac.fileio import atomic_write_csv
 
-    cfg = _htssac_config("sac", seed, args)  # the same environment and gamma
-    env_kwargs = {**cfg.env_kwargs, "terrain": "flat"}
+    cfg = _htssac_config("sac", seed, args)
+    env_kwargs = _sb3_env_kwargs(seed, args)
     torch.set_num_threads(1)
     env = gym.make("htssac/Laikago-v0", **env_kwargs)
     eval_env = gym.make("htssac/Laikago-v0", **env_kwargs)
@@ -182,10 +201,8 @@ def _run_sb3(seed: int, args: argparse.Namespace, run_dir: Path) -> list[dict]:
             return True
 
     model.learn(total_timesteps=args.steps, callback=EvalEvery())
-    evaluate_policy(
-        policy, run_dir / "eval", terrains="all", steps=1000, log=None,
-        meta={"run": str(run_dir), "algo": SB3_METHOD},
-    )  # fmt: skip
+    model.save(run_dir / SB3_MODEL)
+    evaluate_final(run_dir, args.final_episodes, policy)
     env.close()
     eval_env.close()
     return rows
@@ -205,20 +222,67 @@ def run_one(method: str, seed: int, args: argparse.Namespace) -> dict[str, Any]:
     else:
         rows = _run_htssac(method, seed, args, run_dir)
     atomic_write_csv(run_dir / "curve.csv", rows, CURVE_COLUMNS)
-    final = json.loads((run_dir / "eval" / "eval.json").read_text())
     result = {
         "method": method,
         "seed": seed,
         "steps": args.steps,
         "eval_every": args.eval_every,
         "process_wall_s": time.perf_counter() - t0,
+    }
+    result.update(_final_terrains(run_dir))
+    atomic_write_json(run_dir / RESULT_FILE, result)
+    return result
+
+
+def _final_terrains(run_dir: Path) -> dict[str, Any]:
+    """``final_episodes`` and ``final_terrains`` of a run's result, from its eval/."""
+    final = json.loads((run_dir / "eval" / "eval.json").read_text())
+    return {
+        "final_episodes": int(final["summary"][0]["episodes"]),
         "final_terrains": {
             s["terrain"]: {k: s[k] for k in ("speed_mean", "fall_rate", "steps_survived_mean")}
             for s in final["summary"]
         },
     }
-    atomic_write_json(run_dir / RESULT_FILE, result)
-    return result
+
+
+def reevaluate(out: Path, episodes: int, args: argparse.Namespace) -> list[str]:
+    """Evaluate every finished run's final policy again with ``episodes`` runs per terrain
+    (htssac runs from their checkpoint, SB3 runs from their saved model) and update its
+    result; runs already evaluated so are left as they are.  Returns what was redone."""
+    redone = []
+    for result_path in sorted((out / "runs").glob(f"*/{RESULT_FILE}")):
+        run_dir, result = result_path.parent, json.loads(result_path.read_text())
+        if result.get("final_episodes", 1) == episodes:
+            continue
+        policy = None
+        if result["method"] == SB3_METHOD:
+            if not (run_dir / SB3_MODEL).is_file():
+                print(f"{run_dir.name}: no saved SB3 model; its final evaluation stays", flush=True)
+                continue
+            policy = _load_sb3(run_dir, result["seed"], args)
+        evaluate_final(run_dir, episodes, policy)
+        result.update(_final_terrains(run_dir))
+        from htssac.fileio import atomic_write_json
+
+        atomic_write_json(result_path, result)
+        redone.append(run_dir.name)
+        print(f"{run_dir.name}: final policy evaluated on {episodes} episodes", flush=True)
+    return redone
+
+
+def _sb3_env_kwargs(seed: int, args: argparse.Namespace) -> dict[str, Any]:
+    """SB3 trains on the htssac config's environment (and gamma), on flat ground."""
+    return {**_htssac_config("sac", seed, args).env_kwargs, "terrain": "flat"}
+
+
+def _load_sb3(run_dir: Path, seed: int, args: argparse.Namespace) -> SB3Policy:
+    from stable_baselines3 import SAC
+
+    import htssac  # noqa: F401  (registers the environment)
+
+    model = SAC.load(run_dir / SB3_MODEL, device="cpu")
+    return SB3Policy(model, _sb3_env_kwargs(seed, args))
 
 
 def _run_one_logged(method: str, seed: int, args: argparse.Namespace) -> str:
@@ -282,6 +346,11 @@ def _machine() -> str:
     )
 
 
+def _episodes_said(rows: list[dict[str, Any]]) -> str:
+    counts = sorted({r["final_episodes"] for r in rows})
+    return " or ".join(map(str, counts)) if counts else "N"
+
+
 def write_summary(out: Path, note: str = "") -> str:
     """Rebuild ``summary.md``/``.csv``, ``curves.csv`` and ``curves.png`` from the runs."""
     from htssac.fileio import atomic_write_csv, atomic_write_text
@@ -305,6 +374,7 @@ def write_summary(out: Path, note: str = "") -> str:
             "final_survived": last["steps_survived"] if last else "",
             "walking_evals": sum(r["walks"] for r in curve),
             "evals": len(curve),
+            "final_episodes": result.get("final_episodes", 1),
         }
         for t in terrains:
             ft = result["final_terrains"].get(t)
@@ -351,7 +421,9 @@ def write_summary(out: Path, note: str = "") -> str:
         "A policy walks when one deterministic 1000-step flat run covers >= 0.4 m/s over the "
         "full 10 s without falling. `walk_step`/`walk_wall_min`: the first evaluation where "
         "it walks (blank: never within the budget). `final_*`: the last evaluation during "
-        "training; `<terrain>_speed`/`_fell`: the final policy, one 1000-step run per terrain.",
+        "training; `<terrain>_speed`/`_fell`: the final policy's mean speed and fall rate "
+        f"over {_episodes_said(rows)} 1000-step runs per terrain (episode seeds from "
+        f"{FINAL_EVAL_SEED}, which no training-time evaluation uses).",
         "",
     ]
     if note:
@@ -421,6 +493,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="htssac config override (env_options.* reach SB3 too); repeatable")  # fmt: skip
     ap.add_argument("--jobs", type=int, default=1, help="runs trained at once (one core each)")
+    ap.add_argument(
+        "--final-episodes", type=int, default=10,
+        help="1000-step runs per terrain of the final policy's evaluation",
+    )  # fmt: skip
+    ap.add_argument(
+        "--reevaluate", action="store_true",
+        help="only evaluate the finished runs' final policies again with --final-episodes",
+    )  # fmt: skip
     ap.add_argument("--out", required=True, help="output folder")
     ap.add_argument("--note", default="", help="a line for summary.md (e.g. what else ran)")
     ap.add_argument("--report-only", action="store_true", help="only rebuild the summary")
@@ -435,16 +515,20 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError("seeds must be >= 0")
         if args.steps < 1 or not 1 <= args.eval_every <= 10_000 or args.jobs < 1:
             raise ValueError("--steps >= 1, 1 <= --eval-every <= 10000 and --jobs >= 1 please")
+        if args.final_episodes < 1:
+            raise ValueError("--final-episodes must be at least 1")
         args.set = _parse_set(args.set)
         out = Path(args.out)
-        if not args.report_only:
+        if not (args.report_only or args.reevaluate):
             for m in methods:  # refuse a bad config before any training starts
                 if m != SB3_METHOD:
                     _htssac_config(m, seeds[0], args)
     except ValueError as exc:
         print(f"bench_learning: error: {exc}", file=sys.stderr)
         return 2
-    if not args.report_only:
+    if args.reevaluate:
+        reevaluate(out, args.final_episodes, args)
+    elif not args.report_only:
         todo = [  # seed-major: with --jobs, every method's first seed finishes first
             (m, s) for s in seeds for m in methods
             if not (out / "runs" / f"{m}-s{s}" / RESULT_FILE).is_file()
