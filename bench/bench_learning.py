@@ -431,6 +431,7 @@ def write_summary(out: Path, note: str = "") -> str:
     short = ["method", "seed", "steps", "walk_step", "walk_wall_min", "final_speed"]
     short += ["final_survived", "walking_evals", "evals"]
     short += [f"{t}_speed" for t in terrains] + [f"{t}_fell" for t in terrains]
+    short += ["final_episodes"]
     lines.append(
         markdown_table([{k: r[k] for k in short} for r in rows], short)
         if rows
