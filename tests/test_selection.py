@@ -357,6 +357,13 @@ def test_run_selection_report(tmp_path, select_fn):
         setting = {k: float(row[k]) for k in S.THRESHOLD_KEYS}
         lengths = S.apply_thresholds(tables, setting)
         assert int(row["width"]) == sum(lengths.values())
+        # each setting's layout is written, ready to train (the paper's Table 6)
+        grid_layout = HistoryLayout.from_json(out / "grid" / f"{S.grid_tag(setting)}.json")
+        assert grid_layout.history_lengths == lengths and grid_layout.width == int(row["width"])
+    assert len(list((out / "grid").glob("*.json"))) == 6
+    assert S.grid_tag({"theta_a": 0.05, "theta_b": 0.0, "theta_c": 0.15, "theta_d": 1.0}) == (
+        "a0.05-b0-c0.15-d1"
+    )
     widths = {(float(r["theta_c"]), float(r["theta_d"])): int(r["width"]) for r in rows}
     assert widths[(0.02, 1.5)] >= widths[(0.2, 1.5)]  # lower θ_c, longer histories
     assert widths[(0.05, 0.5)] <= widths[(0.05, 1.5)]  # lower θ_d, more dropped

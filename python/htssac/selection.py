@@ -10,7 +10,8 @@
 * ``delay_mi.png`` – the delay-MI curves D_i(d) like Fig. 5 with θ_c drawn,
 * ``channels.csv`` / ``channels.md`` – one row per channel (values and decision),
 * ``threshold_grid.csv`` / ``threshold_grid.md`` – input width per threshold setting
-  (the paper's Table 6), when a grid is asked for,
+  (the paper's Table 6), when a grid is asked for, and ``grid/<tag>.json`` the layout of
+  each setting (:func:`grid_tag`),
 * ``summary.md`` – a short human-readable summary embedding the plots.
 
 The grid does not re-estimate mutual information: the four tables are computed once and
@@ -150,6 +151,28 @@ def threshold_grid(
     return rows
 
 
+def grid_tag(thresholds: Mapping[str, float]) -> str:
+    """A short name of a threshold setting, e.g. ``a0.05-b0-c0.15-d0.5`` (a file name and
+    a sweep ``--tag``)."""
+    return "-".join(f"{key[-1]}{float(thresholds[key]):g}" for key in THRESHOLD_KEYS)
+
+
+def write_grid_layouts(
+    tables: SelectionTables, rows: Sequence[Mapping[str, Any]], out: Path
+) -> list[str]:
+    """The history layout of every grid row as ``out/<grid_tag>.json`` (what the paper's
+    Table 6 trains, e.g. ``htssac sweep --layout out/<tag>.json --tag <tag>``)."""
+    names = list(tables.channel_names)
+    written = []
+    for row in rows:
+        th = {key: float(row[key]) for key in THRESHOLD_KEYS}
+        lengths = decide(tables, th).history_lengths
+        path = out / f"{grid_tag(th)}.json"
+        atomic_write_text(path, HistoryLayout.from_lengths(names, lengths).to_json())
+        written.append(path.name)
+    return written
+
+
 def default_grid(th: Mapping[str, float]) -> dict[str, list[float]]:
     """θ_c and θ_d at ½×, 1× and 2× the used values (the kind of sweep of Table 6)."""
     out = {}
@@ -170,6 +193,9 @@ def write_grid_table(rows: Sequence[Mapping[str, Any]], out: Path, n_channels: i
         + markdown_table(rows, GRID_COLUMNS),
     )
 
+
+GRID_LAYOUT_DIR = "grid"
+"""Where :func:`run_selection` writes each grid row's layout (``OUT/grid/<tag>.json``)."""
 
 GRID_COLUMNS = [*THRESHOLD_KEYS, "width", "kept", "dropped", "key", "max_length", "key_channels"]
 
@@ -451,6 +477,7 @@ def run_selection(
         spec = default_grid(used) if grid_spec == "default" else grid_spec
         grid_rows = threshold_grid(tables, used, spec)
         write_grid_table(grid_rows, out, len(tables.channel_names))
+        write_grid_layouts(tables, grid_rows, out / GRID_LAYOUT_DIR)
 
     summary = {
         "buffer": str(data.path) if data.path else None,

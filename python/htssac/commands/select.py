@@ -9,7 +9,8 @@ DESCRIPTION = (
     "Run knnmi's four decision conditions (relevance, change rate, time-delay MI, "
     "redundancy) on the raw channels and rewards of a replay buffer. Writes selection.json, "
     "layout.json, PNG plots (Fig. 4/5 style, thresholds drawn), per-channel tables and, with "
-    "--grid, the input width per threshold setting (Table 6) as Markdown and CSV."
+    "--grid, the input width per threshold setting (Table 6) as Markdown and CSV, and "
+    "each setting's layout as OUT/grid/<tag>.json."
 )
 
 
