@@ -228,6 +228,7 @@ def run_sweep(
     ship_code: bool = False,
     log: Callable[[str], None] | None = print,
     store: str | os.PathLike[str] | ResultsStore | None = None,
+    max_runs: int | None = None,
 ) -> dict[str, Any]:
     """Run ``specs`` as Ray tasks into ``out_dir``; returns (and writes) the sweep summary.
 
@@ -238,7 +239,11 @@ def run_sweep(
     workers (Ray runtime environment ``py_modules``) instead of relying on an install
     there.  Run folders must be on storage that the driver and the workers share.
     ``store``: a results store (see the module doc); its report is rebuilt at the end.
+    ``max_runs``: train at most this many of the runs still to do, in plan order (the
+    others are ``"later"``: the next call takes them).
     """
+    if max_runs is not None and (isinstance(max_runs, bool) or int(max_runs) < 1):
+        raise ValueError(f"max_runs must be at least 1, got {max_runs}")
     if num_cpus is not None and (isinstance(num_cpus, bool) or int(num_cpus) < 1):
         raise ValueError(f"num_cpus must be at least 1, got {num_cpus}")
     if not cpus_per_run > 0 or not gpus_per_run >= 0:
@@ -270,8 +275,12 @@ def run_sweep(
         """Name the finished run (run.json) and publish it to the store."""
         run = out / spec.name
         atomic_write_json(run / RUN_SPEC_FILE, spec.describe())
-        if store is not None and finished_in(run):
+        if store is None:
+            return
+        if finished_in(run):
             store.publish(spec.name, run)
+        else:
+            say(f"  {spec.name}: its evaluation is missing, so it is not stored")
 
     results: dict[str, dict[str, Any]] = {}
     todo: list[RunSpec] = []
@@ -294,8 +303,13 @@ def run_sweep(
             results[spec.name] = {"outcome": "skipped", "wall_time_s": 0.0}
         else:
             todo.append(spec)
+    later = todo[max_runs:] if max_runs is not None else []
+    todo = todo[: len(todo) - len(later)]
+    for spec in later:
+        results[spec.name] = {"outcome": "later"}
     say(
-        f"sweep: {len(specs)} run(s), {len(specs) - len(todo)} finished already, {len(todo)} to run"
+        f"sweep: {len(specs)} run(s), {len(specs) - len(todo) - len(later)} finished already, "
+        f"{len(todo)} to run" + (f", {len(later)} left for a later call" if later else "")
     )
     _write_summary(out, specs, results)
     t0 = time.time()

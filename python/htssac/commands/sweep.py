@@ -14,17 +14,43 @@ DESCRIPTION = (
     "With --store DIR (a results store kept in git, e.g. docs/experiments/<campaign>) each "
     "finished run's small results go to DIR/runs/<run>/, runs already there are skipped "
     "even on a fresh machine, partial ones are redone, and DIR/report/ is rebuilt from "
-    "every stored run; a finished campaign trains nothing and needs no Ray."
+    "every stored run; a finished campaign trains nothing and needs no Ray. --campaign "
+    "FILE takes the runs, their evaluation and the store from a campaign file "
+    "(docs/experiments/<campaign>/campaign.toml; see htssac.campaign), and --max-runs N "
+    "trains only the next N runs of it, so that a long campaign is finished a few runs a "
+    "session by re-running the same command."
 )
+
+_RUN_OPTIONS = ("algos", "seeds", "terrains", "store", "tag", "total_steps", "config", "set",
+                "layout", "eval_terrains")  # fmt: skip
+"""What a campaign file gives instead of the command line."""
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--algos", required=True, help="comma list, e.g. sac,td-sac,hts-sac")
-    parser.add_argument("--seeds", default="0,1,2", help="comma list or range, e.g. 0-4")
     parser.add_argument(
-        "--terrains", default="flat", help="comma list of training terrains, or all"
+        "--campaign",
+        default=argparse.SUPPRESS,
+        help="campaign file (or its folder): the runs, their evaluation and the results store",
+    )
+    parser.add_argument(
+        "--algos", default=argparse.SUPPRESS, help="comma list, e.g. sac,td-sac,hts-sac"
+    )
+    parser.add_argument(
+        "--seeds", default=argparse.SUPPRESS, help="comma list or range, e.g. 0-4 (default 0,1,2)"
+    )
+    parser.add_argument(
+        "--terrains",
+        default=argparse.SUPPRESS,
+        help="comma list of training terrains, or all (default flat)",
     )
     parser.add_argument("--out", required=True, help="sweep folder (the run folders, checkpoints)")
+    parser.add_argument(
+        "--max-runs",
+        type=int,
+        default=argparse.SUPPRESS,
+        help="train at most N of the runs still to do (in plan order); the rest wait for "
+        "the next invocation",
+    )
     parser.add_argument(
         "--store",
         default=argparse.SUPPRESS,
@@ -32,7 +58,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--tag",
-        default="",
+        default=argparse.SUPPRESS,
         help="variant name appended to the run names and report labels, e.g. h512",
     )
     parser.add_argument("--total-steps", type=int, default=argparse.SUPPRESS, help="steps per run")
@@ -42,7 +68,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--set",
         action="append",
-        default=[],
+        default=argparse.SUPPRESS,
         metavar="KEY=VALUE",
         help="config override (repeatable)",
     )
@@ -74,42 +100,27 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from htssac.sweep import plan_runs, run_sweep
-    from htssac.training import TrainConfig
+    from htssac.sweep import run_sweep
 
-    base = (
-        TrainConfig.from_toml(getattr(args, "config", None))
-        if getattr(args, "config", None)
-        else TrainConfig()
-    )
-    overrides = {}
-    for item in args.set:
-        if "=" not in item:
-            raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
-        key, value = item.split("=", 1)
-        overrides[key.strip()] = value.strip()
-    if args.gpus_per_run > 0 and "device" not in overrides:
-        overrides["device"] = "cuda"
-    specs = plan_runs(
-        args.algos,
-        args.seeds,
-        args.terrains,
-        base_config=base,
-        total_steps=getattr(args, "total_steps", None),
-        layout=getattr(args, "layout", None),
-        overrides=overrides,
-        cpus_per_run=args.cpus_per_run,
-        tag=args.tag,
-    )
-    evaluate = None
-    if getattr(args, "eval_terrains", None):
-        from htssac.evaluation import parse_terrains
+    max_runs = getattr(args, "max_runs", None)
+    if max_runs is not None and max_runs < 1:
+        raise ValueError(f"--max-runs must be at least 1, got {max_runs}")
+    if getattr(args, "campaign", None):
+        from htssac.campaign import load_campaign
 
-        evaluate = {
-            "terrains": parse_terrains(getattr(args, "eval_terrains", None)),
-            "steps": args.eval_steps,
-            "episodes": args.eval_episodes,
-        }
+        given = [o for o in _RUN_OPTIONS if getattr(args, o, None)]
+        if given:
+            flags = ", ".join("--" + o.replace("_", "-") for o in given)
+            raise ValueError(f"with --campaign the campaign file gives the runs; drop {flags}")
+        campaign = load_campaign(args.campaign, cpus_per_run=args.cpus_per_run)
+        specs, evaluate, store = campaign.specs, campaign.evaluate, campaign.store
+        if args.gpus_per_run > 0:
+            specs = [on_gpu(spec) for spec in specs]
+    else:
+        if not getattr(args, "algos", None):
+            raise ValueError("give --algos (e.g. sac,hts-sac) or --campaign FILE")
+        specs, evaluate = _plan_from_options(args), _evaluate_from_options(args)
+        store = getattr(args, "store", None)
     summary = run_sweep(
         args.out,
         specs,
@@ -119,6 +130,54 @@ def run(args: argparse.Namespace) -> int:
         gpus_per_run=args.gpus_per_run,
         evaluate=evaluate,
         ship_code=args.ship_code,
-        store=getattr(args, "store", None),
+        store=store,
+        max_runs=max_runs,
     )
     return 1 if summary["counts"].get("failed") else 0
+
+
+def on_gpu(spec):
+    """``spec`` trained on CUDA (a run given a GPU share by --gpus-per-run)."""
+    import dataclasses
+
+    if spec.config.device != "auto":
+        return spec
+    return dataclasses.replace(spec, config=spec.config.with_overrides({"device": "cuda"}))
+
+
+def _plan_from_options(args: argparse.Namespace) -> list:
+    from htssac.sweep import plan_runs
+    from htssac.training import TrainConfig
+
+    base = TrainConfig.from_toml(args.config) if getattr(args, "config", None) else TrainConfig()
+    overrides = {}
+    for item in getattr(args, "set", None) or []:
+        if "=" not in item:
+            raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
+        key, value = item.split("=", 1)
+        overrides[key.strip()] = value.strip()
+    if args.gpus_per_run > 0 and "device" not in overrides:
+        overrides["device"] = "cuda"
+    return plan_runs(
+        args.algos,
+        getattr(args, "seeds", "0,1,2"),
+        getattr(args, "terrains", "flat"),
+        base_config=base,
+        total_steps=getattr(args, "total_steps", None),
+        layout=getattr(args, "layout", None),
+        overrides=overrides,
+        cpus_per_run=args.cpus_per_run,
+        tag=getattr(args, "tag", ""),
+    )
+
+
+def _evaluate_from_options(args: argparse.Namespace) -> dict | None:
+    if not getattr(args, "eval_terrains", None):
+        return None
+    from htssac.evaluation import parse_terrains
+
+    return {
+        "terrains": parse_terrains(args.eval_terrains),
+        "steps": args.eval_steps,
+        "episodes": args.eval_episodes,
+    }

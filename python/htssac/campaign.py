@@ -1,0 +1,162 @@
+"""A campaign: the sweeps of one experiment and its results store, in one TOML file.
+
+The file lives in the store it fills (``docs/experiments/<campaign>/campaign.toml``), so
+the question, the runs that answer it and their results are kept together, and
+``htssac sweep --campaign FILE --out WORK`` finishes it on any machine, a few runs a
+session (``--max-runs``)::
+
+    title = "Methods (Fig. 6, Tables 3 and 5)"
+    config = "../../../configs/paper.toml"   # paths are relative to this file
+    total_steps = 150000                      # every group's budget, unless it sets one
+    eval_terrains = "all"                     # each finished run is evaluated here
+    eval_episodes = 10
+    eval_steps = 1000
+
+    [set]                                     # config overrides for every group
+    env_options = { w_v = 100.0 }             # env_options merge key by key
+
+    [[group]]
+    algos = "hts-sac,sac"
+    seeds = "0-4"
+    terrains = "flat"                         # the default
+    layout = "../../learning/time-to-walk/hts-layout.json"
+
+    [[group]]
+    algos = "td-sac"
+    seeds = "0,1"
+    tag = "h512"                              # runs td-sac-flat-s0-h512, ...
+    set = { hidden_sizes = [512, 512] }
+
+Values have their config key's type, as in a config TOML (``batch_size = "64"`` is an
+error).  Unknown keys are refused with the file's name.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .checks import positive_int
+from .sweep import RunSpec, plan_runs
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+
+CAMPAIGN_FILE = "campaign.toml"
+
+_TOP_KEYS = {"title", "config", "total_steps", "eval_terrains", "eval_episodes", "eval_steps",
+             "set", "group"}  # fmt: skip
+_GROUP_KEYS = {"algos", "seeds", "terrains", "layout", "tag", "total_steps", "set"}
+
+
+@dataclass(frozen=True)
+class Campaign:
+    """A parsed campaign file: its runs, their evaluation and the store they fill."""
+
+    path: Path
+    title: str
+    specs: list[RunSpec]
+    evaluate: dict[str, Any] | None
+
+    @property
+    def store(self) -> Path:
+        """The results store: the folder that holds the campaign file."""
+        return self.path.parent
+
+
+def load_campaign(path: str | os.PathLike[str], cpus_per_run: float | None = None) -> Campaign:
+    """Read and plan ``path`` (a campaign TOML, or the store folder holding one).
+
+    Every group is planned with :func:`htssac.sweep.plan_runs`, so a bad algorithm,
+    layout or setting is refused here, before anything trains.
+    """
+    path = Path(path)
+    if path.is_dir():
+        path = path / CAMPAIGN_FILE
+    if not path.is_file():
+        raise FileNotFoundError(f"campaign file not found: {path}")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{path}: invalid TOML: {exc}") from None
+    _only(data, _TOP_KEYS, str(path))
+    groups = data.get("group")
+    if not isinstance(groups, list) or not groups:
+        raise ValueError(f"{path}: a campaign needs at least one [[group]] of runs")
+
+    from .training import TrainConfig
+
+    here = path.parent
+    base = TrainConfig.from_toml(_relative(here, data["config"])) if "config" in data else None
+    base = (base or TrainConfig()).with_overrides(
+        _flat_overrides(data.get("set", {}), f"{path} [set]"), source=f"{path} [set]",
+        from_text=False,
+    )  # fmt: skip
+    specs: list[RunSpec] = []
+    for i, group in enumerate(groups, 1):
+        where = f"{path} group {i}"
+        if not isinstance(group, dict):
+            raise ValueError(f"{where}: a [[group]] must be a table")
+        _only(group, _GROUP_KEYS, where)
+        if "algos" not in group:
+            raise ValueError(f'{where}: needs algos, e.g. algos = "sac,hts-sac"')
+        config = base.with_overrides(
+            _flat_overrides(group.get("set", {}), where), source=where, from_text=False
+        )
+        steps = group.get("total_steps", data.get("total_steps"))
+        try:
+            specs += plan_runs(
+                group["algos"],
+                group.get("seeds", "0"),
+                group.get("terrains", "flat"),
+                base_config=config,
+                total_steps=None if steps is None else positive_int("total_steps", steps),
+                layout=_relative(here, group["layout"]) if "layout" in group else None,
+                cpus_per_run=cpus_per_run,
+                tag=group.get("tag", ""),
+            )
+        except (ValueError, FileNotFoundError) as exc:
+            raise type(exc)(f"{where}: {exc}") from None
+    names = [s.name for s in specs]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise ValueError(f"{path}: two groups plan the same run(s) {twice}; give one a tag")
+    evaluate = None
+    if "eval_terrains" in data:
+        from .evaluation import parse_terrains
+
+        evaluate = {
+            "terrains": parse_terrains(data["eval_terrains"]),
+            "steps": positive_int("eval_steps", data.get("eval_steps", 1000)),
+            "episodes": positive_int("eval_episodes", data.get("eval_episodes", 1)),
+        }
+    return Campaign(path, str(data.get("title", here.name)), specs, evaluate)
+
+
+def _only(table: Mapping[str, Any], allowed: set[str], where: str) -> None:
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {unknown}; valid: {sorted(allowed)}")
+
+
+def _relative(folder: Path, value: Any) -> str:
+    if not isinstance(value, str) or not value:
+        raise ValueError(f"a path must be a string, got {value!r}")
+    return str((folder / value).resolve())
+
+
+def _flat_overrides(table: Any, where: str) -> dict[str, Any]:
+    """Config overrides from a TOML table; an ``env_options`` table merges key by key."""
+    if not isinstance(table, dict):
+        raise ValueError(f"{where}: set must be a table of config keys")
+    out = {k: v for k, v in table.items() if k != "env_options"}
+    options = table.get("env_options", {})
+    if not isinstance(options, dict):
+        raise ValueError(f"{where}: env_options must be a table")
+    out.update({f"env_options.{k}": v for k, v in options.items()})
+    return out

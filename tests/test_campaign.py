@@ -1,0 +1,117 @@
+"""Campaign files: parsing, the errors they give, and a campaign finished a run a call."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from htssac.campaign import load_campaign
+
+PENDULUM = """
+env_id = "Pendulum-v1"
+total_steps = 120
+steps_per_epoch = 60
+hidden_sizes = [8, 8]
+batch_size = 16
+start_steps = 60
+update_after = 60
+update_every = 30
+eval_episodes = 1
+eval_steps = 20
+save_replay = false
+progress = false
+"""
+
+
+def _campaign(tmp_path, text: str):
+    store = tmp_path / "docs" / "experiments" / "tiny"
+    store.mkdir(parents=True)
+    (tmp_path / "configs").mkdir(exist_ok=True)
+    (tmp_path / "configs" / "pendulum.toml").write_text(PENDULUM)
+    (store / "campaign.toml").write_text(text)
+    return store
+
+
+TWO_GROUPS = """
+title = "tiny"
+config = "../../../configs/pendulum.toml"
+eval_terrains = "flat"
+eval_episodes = 2
+eval_steps = 10
+
+[set]
+gamma = 0.98
+env_options = { a = 1 }
+
+[[group]]
+algos = "sac"
+seeds = "0-1"
+
+[[group]]
+algos = "sac"
+seeds = "0"
+tag = "h16"
+total_steps = 60
+set = { hidden_sizes = [16, 16], env_options = { b = 2 } }
+"""
+
+
+def test_a_campaign_file_plans_its_groups(tmp_path):
+    store = _campaign(tmp_path, TWO_GROUPS)
+    campaign = load_campaign(store)  # the folder stands for its campaign.toml
+    assert campaign.store == store and campaign.title == "tiny"
+    assert [s.name for s in campaign.specs] == ["sac-flat-s0", "sac-flat-s1", "sac-flat-s0-h16"]
+    first, tagged = campaign.specs[0].config, campaign.specs[2].config
+    assert first.env_id == "Pendulum-v1" and first.gamma == 0.98 and first.total_steps == 120
+    assert first.hidden_sizes == (8, 8) and first.env_options == {"a": 1}
+    assert tagged.hidden_sizes == (16, 16) and tagged.total_steps == 60
+    assert tagged.env_options == {"a": 1, "b": 2}  # env_options merge key by key
+    assert campaign.specs[2].tag == "h16"
+    assert campaign.evaluate == {"terrains": ["flat"], "steps": 10, "episodes": 2}
+
+
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("[[group]]\nalgos = 'sac'\nseed = '0'\n", r"group 1: unknown key\(s\) \['seed'\]"),
+        ("title = 'x'\n", "at least one"),
+        ("[[group]]\nseeds = '0'\n", "needs algos"),
+        ("[[group]]\nalgos = 'a2c'\n", "group 1: unknown algorithm"),
+        ("[[group]]\nalgos = 'sac'\n[[group]]\nalgos = 'sac'\n", "same run"),
+        ("[[group]]\nalgos = 'sac'\nset = { batch_size = '64' }\n", "batch_size"),
+        ("[[group]]\nalgos = 'sac'\ntag = 'a b'\n", "bad tag"),
+        ("[[group]]\nalgos = 'hts-sac'\nlayout = 'none.json'\n", "layout file not found"),
+        ("cnofig = 'x'\n[[group]]\nalgos = 'sac'\n", r"unknown key\(s\) \['cnofig'\]"),
+        ("[[group]\n", "invalid TOML"),
+    ],
+)
+def test_a_bad_campaign_file_is_refused_with_its_name(tmp_path, text, match):
+    store = _campaign(tmp_path, text)
+    with pytest.raises((ValueError, FileNotFoundError), match=match) as info:
+        load_campaign(store / "campaign.toml")
+    assert "campaign.toml" in str(info.value)
+
+
+def test_the_sweep_command_takes_a_campaign_a_run_at_a_time(tmp_path, capsys):
+    pytest.importorskip("ray")
+    from htssac import cli
+
+    text = TWO_GROUPS.replace('seeds = "0-1"', 'seeds = "0"').replace("{ a = 1 }", "{ g = 9.0 }")
+    text = text.replace(", env_options = { b = 2 }", "")
+    # Pendulum has no terrains to be evaluated on: its runs are stored unevaluated
+    store = _campaign(tmp_path, text.replace('eval_terrains = "flat"', ""))
+    work = tmp_path / "work"
+    args = ["sweep", "--campaign", str(store), "--out", str(work), "--num-cpus", "1"]
+    assert cli.main([*args, "--algos", "sac"]) == 2
+    assert "drop --algos" in capsys.readouterr().err
+    assert cli.main([*args, "--max-runs", "0"]) == 2
+    assert cli.main([*args, "--max-runs", "1"]) == 0
+    summary = json.loads((work / "sweep.json").read_text())
+    assert {r["run"]: r["outcome"] for r in summary["runs"]} == {
+        "sac-flat-s0": "trained",
+        "sac-flat-s0-h16": "later",
+    }
+    assert [p.name for p in (store / "runs").iterdir()] == ["sac-flat-s0"]
+    assert json.loads((store / "runs" / "sac-flat-s0" / "config.json").read_text())["gamma"] == 0.98
+    assert "sac-flat-s0" in (store / "report" / "report.md").read_text()
