@@ -6,28 +6,12 @@ import json
 import sys
 
 import pytest
+from tiny_configs import pendulum_config
 
 from htssac.store import ResultsStore, is_store
-from htssac.training import TrainConfig
 from htssac.training.run_folder import write_status
 
-
-def _config(**over) -> TrainConfig:
-    base = TrainConfig(
-        env_id="Pendulum-v1",
-        total_steps=120,
-        steps_per_epoch=60,
-        hidden_sizes=(8, 8),
-        batch_size=16,
-        start_steps=60,
-        update_after=60,
-        update_every=30,
-        eval_episodes=1,
-        eval_steps=20,
-        save_replay=False,
-        progress=False,
-    )
-    return base.with_overrides(over, from_text=False)
+_config = pendulum_config
 
 
 def _fake_run(path, config=None, state="finished", evaluated=True):

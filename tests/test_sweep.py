@@ -7,6 +7,7 @@ import json
 import sys
 
 import pytest
+from tiny_configs import pendulum_config
 
 from htssac.sweep import parse_seeds, plan_runs, run_name, run_sweep
 
@@ -14,23 +15,7 @@ ray = pytest.importorskip("ray")
 pytest.importorskip("torch")
 
 
-def _pendulum_config():
-    from htssac.training import TrainConfig
-
-    return TrainConfig(
-        env_id="Pendulum-v1",
-        total_steps=120,
-        steps_per_epoch=60,
-        hidden_sizes=(8, 8),
-        batch_size=16,
-        start_steps=60,
-        update_after=60,
-        update_every=30,
-        eval_episodes=1,
-        eval_steps=20,
-        save_replay=False,
-        progress=False,
-    )
+_pendulum_config = pendulum_config
 
 
 def test_parse_seeds_and_names():
