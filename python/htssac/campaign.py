@@ -40,12 +40,8 @@ from pathlib import Path
 from typing import Any
 
 from .checks import positive_int
+from .fileio import read_toml
 from .sweep import RunSpec, plan_runs
-
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10
-    import tomli as tomllib
 
 CAMPAIGN_FILE = "campaign.toml"
 
@@ -78,12 +74,7 @@ def load_campaign(path: str | os.PathLike[str], cpus_per_run: float | None = Non
     path = Path(path)
     if path.is_dir():
         path = path / CAMPAIGN_FILE
-    if not path.is_file():
-        raise FileNotFoundError(f"campaign file not found: {path}")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{path}: invalid TOML: {exc}") from None
+    data = read_toml(path, "campaign")
     _only(data, _TOP_KEYS, str(path))
     groups = data.get("group")
     if not isinstance(groups, list) or not groups:

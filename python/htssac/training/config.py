@@ -22,7 +22,7 @@ except ModuleNotFoundError:  # Python 3.10
 
 from htssac.checks import is_integer
 from htssac.choices import ALGOS, ENCODERS, PRECISIONS, SAC_FAMILY
-from htssac.fileio import atomic_write_json
+from htssac.fileio import atomic_write_json, read_toml
 
 LAIKAGO_ID = "htssac/Laikago-v0"
 
@@ -105,13 +105,7 @@ class TrainConfig:
     @classmethod
     def from_toml(cls, path: str | os.PathLike[str]) -> TrainConfig:
         """Read a TOML file: top-level keys are fields, ``[env_options]`` a table."""
-        path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"config file not found: {path}")
-        try:
-            data = tomllib.loads(path.read_text())
-        except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"{path}: invalid TOML: {exc}") from None
+        data = read_toml(path, "config")
         # a [train] table is accepted as well as top-level keys
         if "train" in data and isinstance(data["train"], dict):
             data = {**{k: v for k, v in data.items() if k != "train"}, **data["train"]}
