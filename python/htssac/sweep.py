@@ -345,11 +345,12 @@ def run_sweep(
             if started_here:
                 ray.shutdown()
     summary = _write_summary(out, specs, results, wall=time.time() - t0)
-    if store is not None and store.run_dirs():
+    stored = store.run_dirs() if store is not None else []
+    if stored:
         from .report import compare_runs
 
-        compare_runs(store.run_dirs(), store.report_dir, title=f"htssac: {store.root.name}")
-        say(f"store: {len(store.run_dirs())} run(s) in {store.runs_dir}; report {store.report_dir}")
+        compare_runs(stored, store.report_dir, title=f"htssac: {store.root.name}")
+        say(f"store: {len(stored)} run(s) in {store.runs_dir}; report {store.report_dir}")
     counts = summary["counts"]
     say(
         "sweep done: "
