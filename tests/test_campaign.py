@@ -26,7 +26,7 @@ progress = false
 
 def _campaign(tmp_path, text: str):
     store = tmp_path / "docs" / "experiments" / "tiny"
-    store.mkdir(parents=True)
+    store.mkdir(parents=True, exist_ok=True)
     (tmp_path / "configs").mkdir(exist_ok=True)
     (tmp_path / "configs" / "pendulum.toml").write_text(PENDULUM)
     (store / "campaign.toml").write_text(text)
@@ -68,7 +68,10 @@ def test_a_campaign_file_plans_its_groups(tmp_path):
     assert tagged.hidden_sizes == (16, 16) and tagged.total_steps == 60
     assert tagged.env_options == {"a": 1, "b": 2}  # env_options merge key by key
     assert campaign.specs[2].tag == "h16"
-    assert campaign.evaluate == {"terrains": ["flat"], "steps": 10, "episodes": 2}
+    evaluate = {"terrains": ["flat"], "steps": 10, "episodes": 2, "checkpoint": "latest"}
+    assert campaign.evaluate == evaluate
+    best = load_campaign(_campaign(tmp_path, "eval_checkpoint = 'best'\n" + TWO_GROUPS))
+    assert best.evaluate["checkpoint"] == "best"
 
 
 @pytest.mark.parametrize(
@@ -84,6 +87,10 @@ def test_a_campaign_file_plans_its_groups(tmp_path):
         ("[[group]]\nalgos = 'hts-sac'\nlayout = 'none.json'\n", "layout file not found"),
         ("cnofig = 'x'\n[[group]]\nalgos = 'sac'\n", r"unknown key\(s\) \['cnofig'\]"),
         ("[[group]\n", "invalid TOML"),
+        (
+            "eval_terrains = 'flat'\neval_checkpoint = 'last'\n[[group]]\nalgos = 'sac'\n",
+            "eval_checkpoint must be one of",
+        ),
     ],
 )
 def test_a_bad_campaign_file_is_refused_with_its_name(tmp_path, text, match):

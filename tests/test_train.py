@@ -533,3 +533,49 @@ def test_ppo_improves_on_reach(tmp_path):
     first, last = float(rows[0]["train_return"]), float(rows[-1]["eval_return"])
     # random play is about −20; reaching and staying scores about −3
     assert last > first + 5 and last > -8, (first, last)
+
+
+# ----- the best checkpoint ---------------------------------------------------------------------
+def _best_epoch(run: Path) -> dict:
+    """The metrics row that ranks first by best_key (the first of equals)."""
+    from htssac.training.epochs import best_key
+
+    rows = list(csv.DictReader(open(run / "metrics.csv")))
+    return max(reversed(rows), key=lambda r: best_key(r))  # reversed: ties go to the earliest
+
+
+def test_best_checkpoint_is_the_best_evaluated_epoch_and_survives_resume(tmp_path):
+    run = tmp_path / "run"
+    train(quick(total_steps=400, steps_per_epoch=100, eval_episodes=2), run)
+    best = load_policy(run, checkpoint="best")
+    assert best.checkpoint == "best" and best.step == int(_best_epoch(run)["step"])
+    assert load_policy(run).step == 400  # latest
+    # the resumed run ranks its new epochs against the old ones
+    train(quick(total_steps=700, steps_per_epoch=100, eval_episodes=2), run, resume=True)
+    assert load_policy(run, checkpoint="best").step == int(_best_epoch(run)["step"])
+    rows = list(csv.DictReader(open(run / "metrics.csv")))
+    assert all(0.0 <= float(r["walk_rate"]) <= 1.0 for r in rows)  # Pendulum never walks
+
+
+def test_best_checkpoint_weights_are_that_epochs_policy(tmp_path):
+    run = tmp_path / "run"
+    # one epoch: best and latest are the same policy
+    train(quick(total_steps=200, steps_per_epoch=200), run)
+    obs = np.linspace(-1, 1, 3, dtype=np.float32)
+    np.testing.assert_array_equal(load_policy(run, checkpoint="best")(obs), load_policy(run)(obs))
+
+
+def test_no_best_checkpoint_is_a_clear_error_and_a_stale_one_is_removed(tmp_path):
+    run = tmp_path / "run"
+    train(quick(total_steps=200, keep_best=False), run)
+    assert not (run / "checkpoints" / "best.pt").exists()
+    with pytest.raises(FileNotFoundError, match="no best checkpoint"):
+        load_policy(run, checkpoint="best")
+    with pytest.raises(ValueError, match="unknown checkpoint"):
+        load_policy(run, checkpoint="newest")
+    # a folder killed before its first checkpoint: its best.pt belongs to no run
+    fresh = tmp_path / "fresh"
+    (fresh / "checkpoints").mkdir(parents=True)
+    (fresh / "checkpoints" / "best.pt").write_bytes(b"left over")
+    train(quick(total_steps=200, eval_episodes=0), fresh)
+    assert not (fresh / "checkpoints" / "best.pt").exists()  # nothing evaluated: no best

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 
 import gymnasium as gym
 import numpy as np
@@ -93,7 +94,7 @@ def test_every_algo_runs_on_laikago(tmp_path, algo, extra, width):
     assert s["step"] == 300
     rows = list(csv.DictReader(open(tmp_path / "run" / "metrics.csv")))
     assert len(rows) == 2 and np.isfinite(float(rows[-1]["eval_speed"]))
-    assert 0 <= float(rows[-1]["fell_rate"]) <= 1
+    assert 0 <= float(rows[-1]["fell_rate"]) <= 1 and 0 <= float(rows[-1]["walk_rate"]) <= 1
     policy = load_policy(tmp_path / "run")
     assert policy.layout.width == width and policy.env_kwargs["terrain"] == "flat"
     env = HistoryWrapper(gym.make(policy.env_id, **policy.env_kwargs), policy.layout)
@@ -104,3 +105,23 @@ def test_every_algo_runs_on_laikago(tmp_path, algo, extra, width):
     if algo != "ppo":
         with np.load(tmp_path / "run" / "replay.npz", allow_pickle=False) as d:
             assert d["obs"].shape == (300, 37) and tuple(d["channel_names"]) == CHANNEL_NAMES
+
+
+def test_cli_evaluates_the_best_checkpoint(tmp_path):
+    from htssac.cli import main
+    from htssac.training.epochs import best_key
+
+    cfg = TrainConfig(
+        terrain="flat", env_options=ENV_OPTIONS, total_steps=300, steps_per_epoch=100,
+        start_steps=100, update_after=100, update_every=50, batch_size=32,
+        hidden_sizes=(32, 32), replay_size=1000, eval_episodes=2, eval_steps=40,
+        save_replay=False, progress=False,
+    )  # fmt: skip
+    train(cfg, tmp_path / "run")
+    rows = list(csv.DictReader(open(tmp_path / "run" / "metrics.csv")))
+    best = max(reversed(rows), key=best_key)  # ties go to the earliest epoch
+    out = tmp_path / "ev"
+    args = ["evaluate", str(tmp_path / "run"), "--checkpoint", "best", "--terrains", "flat"]
+    assert main([*args, "--steps", "20", "--out", str(out)]) == 0
+    meta = json.loads((out / "eval.json").read_text())
+    assert meta["checkpoint"] == "best" and meta["checkpoint_step"] == int(best["step"])

@@ -11,6 +11,7 @@ session (``--max-runs``)::
     eval_terrains = "all"                     # each finished run is evaluated here
     eval_episodes = 10
     eval_steps = 1000
+    eval_checkpoint = "best"                  # or "latest" (the default)
 
     [set]                                     # config overrides for every group
     env_options = { w_v = 100.0 }             # env_options merge key by key
@@ -40,13 +41,14 @@ from pathlib import Path
 from typing import Any
 
 from .checks import positive_int
+from .choices import CHECKPOINT_CHOICES
 from .fileio import read_toml
 from .sweep import RunSpec, plan_runs
 
 CAMPAIGN_FILE = "campaign.toml"
 
 _TOP_KEYS = {"title", "config", "total_steps", "eval_terrains", "eval_episodes", "eval_steps",
-             "set", "group"}  # fmt: skip
+             "eval_checkpoint", "set", "group"}  # fmt: skip
 _GROUP_KEYS = {"algos", "seeds", "terrains", "layout", "tag", "total_steps", "set"}
 
 
@@ -125,8 +127,17 @@ def load_campaign(path: str | os.PathLike[str], cpus_per_run: float | None = Non
             "terrains": parse_terrains(data["eval_terrains"]),
             "steps": positive_int("eval_steps", data.get("eval_steps", 1000)),
             "episodes": positive_int("eval_episodes", data.get("eval_episodes", 1)),
+            "checkpoint": _checkpoint(data.get("eval_checkpoint", "latest"), path),
         }
     return Campaign(path, str(data.get("title", here.name)), specs, evaluate)
+
+
+def _checkpoint(value: Any, path: Path) -> str:
+    if value not in CHECKPOINT_CHOICES:
+        raise ValueError(
+            f"{path}: eval_checkpoint must be one of {list(CHECKPOINT_CHOICES)}, got {value!r}"
+        )
+    return str(value)
 
 
 def _only(table: Mapping[str, Any], allowed: set[str], where: str) -> None:

@@ -1,4 +1,5 @@
-"""The small vocabularies that several layers name: algorithms, input networks, precisions.
+"""The small vocabularies that several layers name: algorithms, input networks, precisions,
+checkpoints.
 
 Torch-free, so that the configuration and the command line can check a value without
 importing the agents.
@@ -17,3 +18,6 @@ ENCODERS: tuple[str, ...] = ("flat", "grouped")
 
 PRECISIONS: tuple[str, ...] = ("fp32", "bf16")
 """Precisions of the off-policy updates (``bf16``: autocast products)."""
+
+CHECKPOINT_CHOICES: tuple[str, ...] = ("latest", "best")
+"""The checkpoints a policy loads from: the last one, or the best evaluated epoch's."""

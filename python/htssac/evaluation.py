@@ -638,8 +638,10 @@ def evaluate_run(
     policy: Any = None,
     env_factory: EnvFactory | None = None,
     log: Callable[[str], None] | None = print,
+    checkpoint: str = "latest",
 ) -> dict[str, Any]:
-    """Load the run's policy (``htssac.training.load_policy``) and evaluate it.
+    """Load the run's policy (``htssac.training.load_policy``, from its ``checkpoint``:
+    ``"latest"`` or ``"best"``) and evaluate it.
 
     Results go to ``run_dir/eval`` unless ``out_dir`` is given.
     """
@@ -651,8 +653,10 @@ def evaluate_run(
     if policy is None:
         from htssac.training.policy import load_policy
 
-        policy = load_policy(run)
+        policy = load_policy(run, checkpoint=checkpoint)
     meta = {"run": str(run), "algo": getattr(policy, "algo", None)}
+    if getattr(policy, "checkpoint", None) is not None:
+        meta.update(checkpoint=policy.checkpoint, checkpoint_step=policy.step)
     layout = getattr(policy, "layout", None)
     if layout is not None:
         meta["layout_width"] = int(layout.width)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from htssac.choices import CHECKPOINT_CHOICES
+
 HELP = "evaluate a trained run on terrains: speed, falls, yaw MSE, Y deviation, traces, plots"
 DESCRIPTION = (
     "Run the deterministic policy of RUN_DIR forward on each terrain and write, under "
@@ -22,6 +24,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--steps", type=int, default=1000, help="control steps per run")
     parser.add_argument("--episodes", type=int, default=1, help="runs per terrain")
     parser.add_argument("--seed", type=int, default=0, help="seed of episode 0 (then +1, ...)")
+    parser.add_argument(
+        "--checkpoint",
+        choices=CHECKPOINT_CHOICES,
+        default="latest",
+        help="latest: the last checkpoint; best: the best evaluated epoch's (checkpoints/best.pt)",
+    )
     parser.add_argument("--gif", action="store_true", help="also write a GIF of episode 0")
     parser.add_argument(
         "--out", default=argparse.SUPPRESS, help="output folder (omitted: RUN_DIR/eval)"
@@ -39,5 +47,6 @@ def run(args: argparse.Namespace) -> int:
         gif=args.gif,
         seed=args.seed,
         out_dir=getattr(args, "out", None),
+        checkpoint=args.checkpoint,
     )
     return 0

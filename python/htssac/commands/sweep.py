@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from htssac.choices import CHECKPOINT_CHOICES
+
 HELP = "method × seed × terrain sweep on Ray (local or cluster), resumable; compare reads it"
 DESCRIPTION = (
     "Train every combination of --algos, --seeds and --terrains as one Ray task (with "
@@ -82,6 +84,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--eval-steps", type=int, default=1000, help="control steps per evaluation run"
     )
     parser.add_argument("--eval-episodes", type=int, default=1, help="evaluation runs per terrain")
+    parser.add_argument(
+        "--eval-checkpoint",
+        choices=CHECKPOINT_CHOICES,
+        default="latest",
+        help="the policy evaluated: the last checkpoint, or the best evaluated epoch's",
+    )
     parser.add_argument(
         "--address",
         default=argparse.SUPPRESS,
@@ -180,4 +188,5 @@ def _evaluate_from_options(args: argparse.Namespace) -> dict | None:
         "terrains": parse_terrains(args.eval_terrains),
         "steps": args.eval_steps,
         "episodes": args.eval_episodes,
+        "checkpoint": args.eval_checkpoint,
     }

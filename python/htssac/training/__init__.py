@@ -4,7 +4,7 @@ Public API::
 
     TrainConfig.from_toml(path).with_overrides({...})   # configuration
     train(config, out_dir, resume=False) -> dict         # one run (or its resumption)
-    load_policy(run_dir, device="cpu") -> Policy         # deterministic policy of a run
+    load_policy(run_dir, device="cpu", checkpoint="latest") -> Policy   # or "best"
 
 Modules, one concept each: :mod:`.config`, :mod:`.machine` (device, threads, allocator),
 :mod:`.environment`, :mod:`.factory` (layout and agent), :mod:`.run_folder` (file names,

@@ -76,6 +76,9 @@ class TrainConfig:
     # evaluation, checkpoints, machine
     eval_episodes: int = 1
     eval_steps: int = 1000
+    # keep checkpoints/best.pt: the policy of the epoch whose evaluation walked most often
+    # (then fastest); one evaluation per checkpoint says little, so use eval_episodes > 1
+    keep_best: bool = True
     checkpoint_every: int | None = None  # steps; default: steps_per_epoch
     save_replay: bool = True
     seed: int = 0

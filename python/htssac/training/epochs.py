@@ -2,7 +2,9 @@
 
 Every ``steps_per_epoch`` steps an epoch ends with one row in the metrics (wall time,
 steps/s, training return, the agent's statistics and the deterministic evaluation);
-every ``checkpoint_every`` steps (default: every epoch) the run is checkpointed.  The
+every ``checkpoint_every`` steps (default: every epoch) the run is checkpointed.  With
+``keep_best`` the policy of the best evaluated epoch so far (:func:`best_key`) rides in
+every checkpoint and is published as ``checkpoints/best.pt``, so a resume keeps it.  The
 loops (:mod:`.off_policy`, :mod:`.on_policy`) only step, store and update.
 """
 
@@ -19,16 +21,22 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from htssac.evaluation import rollout
+from htssac.evaluation import rollout, walks
 from htssac.layout import HistoryLayout
 
 from . import checkpoint as ck
 from .config import TrainConfig
 from .environment import EVAL_SEED_OFFSET, env_rng_state, start_env
 from .metrics import MetricsLog, run_summary
-from .run_folder import finished_at, latest_checkpoint, save_checkpoint, write_status
+from .run_folder import (
+    finished_at,
+    latest_checkpoint,
+    save_best_checkpoint,
+    save_checkpoint,
+    write_status,
+)
 
-EVAL_KEYS = ("eval_return", "eval_speed", "eval_steps", "fell_rate")
+EVAL_KEYS = ("eval_return", "eval_speed", "eval_steps", "fell_rate", "walk_rate")
 
 
 def evaluate_epoch(
@@ -36,7 +44,8 @@ def evaluate_epoch(
 ) -> dict:
     """Deterministic-policy runs of ``eval_steps`` on ``env`` (history-wrapped): mean return,
     forward speed (m/s, over the full planned run, :func:`htssac.evaluation.rollout`),
-    steps survived and fall rate."""
+    steps survived, fall rate and walk rate (the share of runs that
+    :func:`htssac.evaluation.walks`)."""
     if env is None or config.eval_episodes == 0 or config.eval_steps == 0:
         return dict.fromkeys(EVAL_KEYS, float("nan"))
     runs = [
@@ -48,7 +57,23 @@ def evaluate_epoch(
         "eval_speed": float(np.mean([r["speed"] for r in runs])),
         "eval_steps": float(np.mean([r["steps_survived"] for r in runs])),
         "fell_rate": float(np.mean([r["fell"] for r in runs])),
+        "walk_rate": float(
+            np.mean([walks(r["speed"], r["fell"], r["steps_survived"], r["steps"]) for r in runs])
+        ),
     }
+
+
+def best_key(row: dict) -> tuple[float, float, float] | None:
+    """How epochs rank for ``best.pt``: the share of evaluation runs that walked, then the
+    mean speed (m/s over the full run, so a fall counts against it; an environment
+    without a position has none), then the mean return; ``None`` when the epoch was not
+    evaluated."""
+    walk_rate, speed, ret = (
+        float(row.get(k, np.nan)) for k in ("walk_rate", "eval_speed", "eval_return")
+    )
+    if np.isnan(walk_rate) or np.isnan(ret):
+        return None
+    return walk_rate, -np.inf if np.isnan(speed) else speed, ret
 
 
 @dataclass
@@ -104,7 +129,9 @@ class Epochs:
             self.step, self.epoch = int(state["step"]), int(state["epoch"])
             self.wall0, rows = float(state["wall_time_s"]), state["metrics"]
             self.recent = deque(state["recent_returns"], maxlen=20)
+        self.best: dict[str, Any] | None = state.get("best") if state else None
         setup.begin()
+        save_best_checkpoint(out_dir, self.best)  # best.pt follows the checkpoint
         if eval_env is not None:
             rng = state.get("eval_env_rng") if state else None
             start_env(eval_env, config.seed + EVAL_SEED_OFFSET, rng)
@@ -159,6 +186,7 @@ class Epochs:
                 "eval_env_rng": env_rng_state(self.eval_env) if self.eval_env else None,
                 "metrics": self.metrics.rows,
                 "recent_returns": list(self.recent),
+                "best": self.best,
                 "meta": self.meta,
             }
             save_checkpoint(self.out_dir, {**common, **state()}, buffer)
@@ -178,8 +206,26 @@ class Epochs:
         act = lambda v: self.agent.act(v, deterministic=True)  # noqa: E731
         row.update(evaluate_epoch(act, self.eval_env, self.config))
         self.metrics.log(row)
+        if self.config.keep_best:
+            self._keep_if_best(row)
         self.epoch_returns = []
         self.t_epoch, self.step_epoch = time.perf_counter(), self.step
+
+    def _keep_if_best(self, row: dict) -> None:
+        key = best_key(row)
+        if key is None or (self.best is not None and key <= tuple(self.best["key"])):
+            return
+        actor = {k: v.detach().cpu().clone() for k, v in self.agent.actor.state_dict().items()}
+        self.best = {
+            "algo": self.config.algo,
+            "step": self.step,
+            "epoch": self.epoch,
+            "key": list(key),
+            **{k: row[k] for k in ("walk_rate", "eval_speed", "eval_return")},
+            "agent": {"modules": {"actor": actor}},  # what a policy_only load reads
+            "meta": self.meta,
+        }
+        save_best_checkpoint(self.out_dir, self.best)
 
     def finish(self) -> dict:
         """Mark the run finished; its summary."""

@@ -21,6 +21,7 @@ METRIC_COLUMNS = (
     "eval_speed",
     "eval_steps",
     "fell_rate",
+    "walk_rate",
     "alpha",
     "q_loss",
     "pi_loss",

@@ -13,7 +13,7 @@ from htssac.layout import HistoryLayout
 
 from . import checkpoint as ck
 from .config import TrainConfig
-from .run_folder import CONFIG_FILE, LAYOUT_FILE, latest_checkpoint
+from .run_folder import CONFIG_FILE, LAYOUT_FILE, checkpoint_file
 
 
 class Policy:
@@ -23,10 +23,18 @@ class Policy:
     policy.layout)`` produces it) to an action in the environment's action box.
     """
 
-    def __init__(self, agent: Any, config: TrainConfig, layout: HistoryLayout) -> None:
+    def __init__(
+        self,
+        agent: Any,
+        config: TrainConfig,
+        layout: HistoryLayout,
+        checkpoint: str = "latest",
+        step: int | None = None,
+    ) -> None:
         self._agent = agent
         self.config = config
         self.layout = layout
+        self.checkpoint, self.step = checkpoint, step
         self.algo = config.algo
         self.env_id = config.env_id
         self.env_kwargs = config.env_kwargs
@@ -46,18 +54,30 @@ class Policy:
         return a if batched else a[0]
 
     def __repr__(self) -> str:
-        return f"Policy(algo={self.algo!r}, env_id={self.env_id!r}, layout={self.layout!r})"
+        return (
+            f"Policy(algo={self.algo!r}, env_id={self.env_id!r}, layout={self.layout!r}, "
+            f"checkpoint={self.checkpoint!r}, step={self.step!r})"
+        )
 
 
-def load_policy(run_dir: str | os.PathLike[str], device: str = "cpu") -> Policy:
-    """The deterministic policy of the latest checkpoint of ``run_dir``."""
+def load_policy(
+    run_dir: str | os.PathLike[str], device: str = "cpu", checkpoint: str = "latest"
+) -> Policy:
+    """The deterministic policy of ``run_dir``'s ``checkpoint``: ``"latest"`` (the last
+    checkpoint) or ``"best"`` (the best evaluated epoch's, ``checkpoints/best.pt``)."""
     from .factory import build_agent
 
     run_dir = Path(run_dir)
     if not (run_dir / CONFIG_FILE).is_file():
         raise FileNotFoundError(f"not a run folder (no {CONFIG_FILE}): {run_dir}")
     config = TrainConfig.from_json(run_dir / CONFIG_FILE)
-    state = ck.load_torch(latest_checkpoint(run_dir), device)
+    path = checkpoint_file(run_dir, checkpoint)
+    if checkpoint == "best" and not path.is_file():
+        raise FileNotFoundError(
+            f"{run_dir} has no best checkpoint ({path.name}): it was trained without "
+            "keep_best, or no epoch has been evaluated yet"
+        )
+    state = ck.load_torch(path, device)
     layout = HistoryLayout.from_json(run_dir / LAYOUT_FILE)
     meta = state["meta"]
 
@@ -75,4 +95,4 @@ def load_policy(run_dir: str | os.PathLike[str], device: str = "cpu") -> Policy:
             f"{run_dir}: the checkpoint does not fit its config.json/layout.json ({first})"
         ) from None
     agent.actor.eval()
-    return Policy(agent, config, layout)
+    return Policy(agent, config, layout, checkpoint, int(state["step"]))

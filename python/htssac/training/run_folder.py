@@ -6,6 +6,7 @@
     RUN/metrics.csv    one row per epoch          RUN/tensorboard/  the same, for TensorBoard
     RUN/status.json    running|finished|failed    RUN/replay.npz    the buffer, at the end
     RUN/checkpoints/latest.pt (+ buffer-<step>.npz) the last checkpoint
+    RUN/checkpoints/best.pt  the policy of the best evaluated epoch (``keep_best``)
     RUN/eval/          htssac evaluate's output   RUN/.lock         held while training
     RUN/run.json       a sweep's name for the run (algo, terrain, seed, tag)
 
@@ -21,6 +22,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from htssac.choices import CHECKPOINT_CHOICES
 from htssac.fileio import atomic_write_json
 
 from .config import TrainConfig
@@ -33,6 +35,8 @@ REPLAY_FILE = "replay.npz"
 TENSORBOARD_DIR = "tensorboard"
 CHECKPOINT_DIR = "checkpoints"
 LATEST = "latest.pt"
+BEST = "best.pt"
+CHECKPOINTS = dict(zip(CHECKPOINT_CHOICES, (LATEST, BEST), strict=True))
 EVAL_DIR = "eval"
 LOCK_FILE = ".lock"
 RUN_SPEC_FILE = "run.json"
@@ -62,7 +66,14 @@ def result_files(run_dir: Path) -> list[Path]:
 
 
 def latest_checkpoint(run_dir: Path) -> Path:
-    return Path(run_dir) / CHECKPOINT_DIR / LATEST
+    return checkpoint_file(run_dir, "latest")
+
+
+def checkpoint_file(run_dir: Path, which: str = "latest") -> Path:
+    """The file of checkpoint ``which`` (a key of :data:`CHECKPOINTS`) of the run."""
+    if which not in CHECKPOINTS:
+        raise ValueError(f"unknown checkpoint {which!r}; expected one of {list(CHECKPOINTS)}")
+    return Path(run_dir) / CHECKPOINT_DIR / CHECKPOINTS[which]
 
 
 def is_run_folder(path: Path) -> bool:
@@ -212,3 +223,15 @@ def save_checkpoint(run_dir: Path, state: dict, buffer: Any = None) -> None:
     for p in old:  # only now is the previous buffer no longer referenced
         if p.name != state.get("buffer_file"):
             p.unlink(missing_ok=True)
+
+
+def save_best_checkpoint(run_dir: Path, best: dict | None) -> None:
+    """Publish the run's best epoch (the ``best`` entry its checkpoints carry) as
+    ``best.pt``, loadable like ``latest.pt``; ``None`` removes a stale one."""
+    from .checkpoint import save_torch
+
+    path = Path(run_dir) / CHECKPOINT_DIR / BEST
+    if best is None:
+        path.unlink(missing_ok=True)
+    else:
+        save_torch(path, best)
