@@ -27,6 +27,8 @@ def _fake_run(path, config=None, state="finished", evaluated=True):
     if evaluated:
         (path / "eval" / "flat").mkdir(parents=True)
         (path / "eval" / "summary.csv").write_text("terrain,speed_mean\nflat,0.5\n")
+        eval_settings = {"terrains": ["flat"], "steps": 20, "episodes": 2, "checkpoint": "best"}
+        (path / "eval" / "eval.json").write_text(json.dumps(eval_settings))
         (path / "eval" / "flat" / "trace_ep0.npz").write_bytes(b"trace")
         (path / "eval" / "flat" / "speed.png").write_bytes(b"png")
     write_status(path, state, 120, 120)
@@ -41,6 +43,7 @@ def test_publish_keeps_the_small_results_only(tmp_path):
     kept = sorted(str(p.relative_to(dest)) for p in dest.rglob("*") if p.is_file())
     assert kept == [
         "config.json",
+        "eval/eval.json",
         "eval/flat/trace_ep0.npz",
         "eval/summary.csv",
         "metrics.csv",
@@ -85,6 +88,12 @@ def test_a_stored_run_must_match_the_campaign_settings(tmp_path):
     store.check_matches("r", _config(device="cpu", progress=True, torch_threads=4))
     with pytest.raises(ValueError, match=r"other settings \(gamma, total_steps\)"):
         store.check_matches("r", _config(total_steps=240, gamma=0.9))
+    # and evaluated as the campaign evaluates
+    evaluate = {"terrains": ["flat"], "steps": 20, "episodes": 2, "checkpoint": "best"}
+    store.check_matches("r", _config(), evaluate)
+    other = {**evaluate, "episodes": 10, "checkpoint": "latest"}
+    with pytest.raises(ValueError, match=r"evaluation episodes, evaluation checkpoint"):
+        store.check_matches("r", _config(), other)
 
 
 def test_a_campaign_of_two_tiny_runs_across_machines(tmp_path, monkeypatch):

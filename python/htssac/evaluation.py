@@ -34,7 +34,7 @@ import numpy as np
 
 from .fileio import atomic_write_bytes, atomic_write_csv, atomic_write_json, atomic_write_text
 from .report import atomic_savefig, markdown_table, pyplot, tidy_markdown
-from .training.run_folder import EVAL_DIR
+from .training.run_folder import EVAL_DIR, EVAL_FILE
 
 TERRAINS: tuple[str, ...] = ("flat", "slope", "stairs", "rough")
 ENV_ID = "htssac/Laikago-v0"
@@ -538,7 +538,7 @@ def evaluate_policy(
         "episodes_detail": episode_rows,
         "wall_time_s": wall,
     }
-    atomic_write_json(out / "eval.json", result)
+    atomic_write_json(out / EVAL_FILE, result)
     atomic_write_text(
         out / "summary.md",
         tidy_markdown(_summary_markdown(result, summary_rows, terrain_list, out)),

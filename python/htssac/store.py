@@ -13,8 +13,9 @@ The rule, one place:
   that holds ``eval/summary.csv``) is **done**: a sweep skips it and trains nothing;
 * a stored run without that (results but no final status: a copy that was cut short, or
   files put there by hand) is **partial**: it is discarded and redone;
-* a done run must have been trained with the campaign's settings; one that differs is an
-  error that names the settings (a store never mixes two budgets under one name).
+* a done run must have been trained with the campaign's settings, and evaluated with its
+  evaluation (terrains, steps, episodes, checkpoint); one that differs is an error that
+  names the settings (a store never mixes two budgets under one name).
 
 Runs are published whole: the files are copied into a hidden folder beside the run, the
 status last, and the folder is then renamed into place, so a kill leaves the old run or
@@ -26,12 +27,14 @@ from __future__ import annotations
 import json
 import os
 import shutil
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 from .training.run_folder import (
     CONFIG_FILE,
     EVAL_DIR,
+    EVAL_FILE,
     LAYOUT_FILE,
     read_state,
     result_files,
@@ -88,8 +91,12 @@ class ResultsStore:
             return "done"
         return "partial"
 
-    def check_matches(self, name: str, config: Any) -> None:
-        """Refuse a done run trained with other settings than ``config`` (a TrainConfig)."""
+    def check_matches(
+        self, name: str, config: Any, evaluate: Mapping[str, Any] | None = None
+    ) -> None:
+        """Refuse a done run trained with other settings than ``config`` (a TrainConfig)
+        or evaluated otherwise than ``evaluate`` (keyword arguments of
+        :func:`htssac.evaluation.evaluate_run`; ``None``: not compared)."""
         path = self.run_path(name)
         try:
             stored = json.loads((path / CONFIG_FILE).read_text())
@@ -104,6 +111,8 @@ class ResultsStore:
         )
         if getattr(config, "layout", None) and not _same_layout(path / LAYOUT_FILE, config.layout):
             differ.append("layout (content)")
+        if evaluate:
+            differ += _evaluation_differs(path / EVAL_DIR / EVAL_FILE, evaluate)
         if differ:
             raise ValueError(
                 f"stored run {path} was trained with other settings ({', '.join(differ)}) "
@@ -146,6 +155,22 @@ class ResultsStore:
             for p in sorted(self.runs_dir.iterdir())
             if p.is_dir() and not p.name.startswith(".") and self.state(p.name) == "done"
         ]
+
+
+def _evaluation_differs(eval_file: Path, evaluate: Mapping[str, Any]) -> list[str]:
+    """The evaluation settings in which the stored ``eval.json`` differs from ``evaluate``
+    (a file from before the checkpoint was recorded evaluated the latest one)."""
+    try:
+        done = json.loads(eval_file.read_text())
+    except (OSError, ValueError):
+        return [f"evaluation ({eval_file.name} unreadable)"]
+    wanted = {"steps": 1000, "episodes": 1, "checkpoint": "latest", **evaluate}
+    done.setdefault("checkpoint", "latest")
+    return [
+        f"evaluation {key}"
+        for key in ("terrains", "steps", "episodes", "checkpoint")
+        if key in wanted and _canonical(done.get(key)) != _canonical(wanted[key])
+    ]
 
 
 def _canonical(value: Any) -> Any:

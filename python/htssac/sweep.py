@@ -295,7 +295,7 @@ def run_sweep(
             continue
         state = store.state(spec.name, evaluated=bool(evaluate))
         if state == "done":
-            store.check_matches(spec.name, spec.config)
+            store.check_matches(spec.name, spec.config, evaluate)
             results[spec.name] = {"outcome": "stored", "wall_time_s": 0.0}
         elif state == "partial":
             say(f"  {spec.name}: the store holds a partial copy; it is redone")

@@ -38,6 +38,7 @@ LATEST = "latest.pt"
 BEST = "best.pt"
 CHECKPOINTS = dict(zip(CHECKPOINT_CHOICES, (LATEST, BEST), strict=True))
 EVAL_DIR = "eval"
+EVAL_FILE = "eval.json"  # under EVAL_DIR: htssac evaluate's settings and results
 LOCK_FILE = ".lock"
 RUN_SPEC_FILE = "run.json"
 
