@@ -170,3 +170,5 @@ def test_evaluate_with_fake_env(tmp_path):
     row = res["summary"][0]
     assert row["fall_rate"] == 1.0 and row["steps_survived_mean"] == 30
     assert row["speed_mean"] == pytest.approx(0.30 / (100 * 0.02))
+    # 1 J a step over 30 steps and 0.30 m: the cost of transport, J per metre
+    assert row["energy"] == pytest.approx(30.0) and row["energy_per_m"] == pytest.approx(100.0)

@@ -42,12 +42,12 @@ def fake_run(root, algo, seed, final, speed, state="finished", with_eval=True):
                 "speed_mean": speed + 0.01 * i,
                 "yaw_mse": 0.001 * (i + 1),
                 "fall_rate": 0.0,
+                "energy": 500.0 + seed,
+                "energy_per_m": 40.0 + seed,
             }
             for i, t in enumerate(TERRAINS)
         ]
-        atomic_write_csv(
-            run / "eval" / "summary.csv", ev, ["terrain", "speed_mean", "yaw_mse", "fall_rate"]
-        )
+        atomic_write_csv(run / "eval" / "summary.csv", ev, list(ev[0]))
     return run
 
 
@@ -80,6 +80,8 @@ def test_compare_runs(tmp_path):
         "speed.csv",
         "yaw_mse.csv",
         "fall_rate.csv",
+        "energy.csv",
+        "energy_per_metre.csv",
         "reward_curves.png",
         "speed_per_terrain.png",
     ]:
@@ -98,6 +100,8 @@ def test_compare_runs(tmp_path):
     assert float(speed["HTS-SAC"]["flat_mean"]) == pytest.approx(0.40)
     assert float(speed["SAC"]["all_mean"]) == pytest.approx(0.315)
     assert "0.400" in md  # speed table, formatted
+    cot = {r["method"]: r for r in data["energy_per_metre"]}
+    assert cot["SAC"]["flat_mean"] == pytest.approx(41.0) and "41.0 ± 1.0" in md
     assert json.loads((out / "report.json").read_text())["terrains"] == list(TERRAINS)
     assert "<table>" in (out / "report.html").read_text()
 

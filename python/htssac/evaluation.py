@@ -10,7 +10,8 @@ steps records the robot's state every step.  The metrics:
   ``roll_mse`` and ``pitch_mse`` around 0;
 * ``y_dev`` (m): mean |y − y₀|, ``y_dev_final``, ``y_var`` (variance of y);
 * ``energy`` (J): Σ of the environment's per-step mechanical energy Σ|τ·ω|·dt, ``power``
-  (W) over the survived time, ``return`` (Σ reward).
+  (W) over the survived time, ``return`` (Σ reward); per terrain also ``energy_per_m``
+  (J/m, the cost of transport: all runs' energy over all runs' forward distance).
 
 Written under ``RUN_DIR/eval/``: ``summary.csv``/``summary.md`` (one row per terrain,
 mean over episodes), ``episodes.csv`` (one row per episode), ``eval.json``, overview PNGs
@@ -39,6 +40,9 @@ from .training.run_folder import EVAL_DIR, EVAL_FILE
 TERRAINS: tuple[str, ...] = ("flat", "slope", "stairs", "rough")
 ENV_ID = "htssac/Laikago-v0"
 LEG_NAMES = ("FR", "FL", "RR", "RL")
+
+MIN_TRANSPORT_DISTANCE = 0.1
+"""m a run below which no energy per metre (cost of transport) is given."""
 
 WALK_SPEED = 0.4
 """m/s over the full run that a fall-free run must reach to count as walking (DESIGN.md)."""
@@ -380,6 +384,7 @@ SUMMARY_COLUMNS = [
     "y_var",
     "energy",
     "power",
+    "energy_per_m",
     "return_mean",
 ]
 EPISODE_COLUMNS = [
@@ -410,6 +415,7 @@ def summarize(terrain: str, rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]
         return float(np.mean([float(r[key]) for r in rows]))
 
     speeds = [float(r["speed"]) for r in rows]
+    distance = sum(float(r["distance"]) for r in rows)
     return {
         "terrain": terrain,
         "episodes": len(rows),
@@ -428,6 +434,10 @@ def summarize(terrain: str, rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]
         "y_var": mean("y_var"),
         "energy": mean("energy"),
         "power": mean("power"),
+        # J per metre forward; undefined for a robot that went nowhere (< 0.1 m a run)
+        "energy_per_m": sum(float(r["energy"]) for r in rows) / distance
+        if distance >= MIN_TRANSPORT_DISTANCE * len(rows)
+        else math.nan,
         "return_mean": mean("return"),
     }
 

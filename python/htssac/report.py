@@ -493,12 +493,16 @@ def compare_runs(
     fall_pretty, fall_raw = per_terrain("fall_rate", 2)
     ydev_pretty, ydev_raw = per_terrain("y_dev", 3)
     yvar_pretty, yvar_raw = per_terrain("y_var", 4)
+    energy_pretty, energy_raw = per_terrain("energy", 0)
+    cot_pretty, cot_raw = per_terrain("energy_per_m", 1)
     if terrains:
         atomic_write_csv(out / "speed.csv", speed_raw, raw_cols)
         atomic_write_csv(out / "yaw_mse.csv", yaw_raw, raw_cols)
         atomic_write_csv(out / "fall_rate.csv", fall_raw, raw_cols)
         atomic_write_csv(out / "y_deviation.csv", ydev_raw, raw_cols)
         atomic_write_csv(out / "y_variance.csv", yvar_raw, raw_cols)
+        atomic_write_csv(out / "energy.csv", energy_raw, raw_cols)
+        atomic_write_csv(out / "energy_per_metre.csv", cot_raw, raw_cols)
 
     # ---- the paper's question: HTS-SAC − SAC per terrain
     diff_rows = []
@@ -596,6 +600,15 @@ def compare_runs(
         md.append(markdown_table(ydev_pretty, t_cols))
         md.append("\n")
         md.append(markdown_table(yvar_pretty, t_cols))
+        md.append("\n## Energy per run (J) and per metre forward (J/m) per terrain (Figs. 17–19)\n")
+        md.append(markdown_table(energy_pretty, t_cols))
+        md.append("\n")
+        md.append(markdown_table(cot_pretty, t_cols))
+        md.append(
+            "\nEnergy = Σ|τ·ω|·dt over a run (it ends at a fall); per metre = all runs' "
+            "energy over all runs' forward distance (the cost of transport), blank where "
+            "the robot went nowhere.\n"
+        )
     else:
         md.append("\nNo run has evaluation tables (eval/summary.csv); run `htssac evaluate`.\n")
     md_text = tidy_markdown("".join(md))
@@ -610,6 +623,8 @@ def compare_runs(
         "fall_rate": fall_raw,
         "y_deviation": ydev_raw,
         "y_variance": yvar_raw,
+        "energy": energy_raw,
+        "energy_per_metre": cot_raw,
         "hts_minus_sac": diff_rows,
         "terrains": terrains,
     }
