@@ -48,6 +48,8 @@ def fake_run(root, algo, seed, final, speed, state="finished", with_eval=True):
             for i, t in enumerate(TERRAINS)
         ]
         atomic_write_csv(run / "eval" / "summary.csv", ev, list(ev[0]))
+        meta = {"terrains": list(TERRAINS), "checkpoint": "best", "checkpoint_step": 700}
+        atomic_write_json(run / "eval" / "eval.json", meta)
     return run
 
 
@@ -90,7 +92,7 @@ def test_compare_runs(tmp_path):
     for run in runs:
         assert run.name in md
     assert "![reward curves](reward_curves.png)" in md and "Table 3" in md and "Table 5" in md
-    assert "Failed runs" in md
+    assert "Failed runs" in md and "best (step 700)" in md
     final = {r["method"]: r for r in data["final_rewards"]}
     assert final["HTS-SAC"]["final_mean"] == pytest.approx(910.0)
     assert final["SAC"]["final_std"] == pytest.approx(10.0)

@@ -30,7 +30,14 @@ import numpy as np
 
 from .checks import integer
 from .fileio import atomic_write_bytes, atomic_write_csv, atomic_write_json, atomic_write_text
-from .training.run_folder import CONFIG_FILE, EVAL_DIR, METRICS_FILE, RUN_SPEC_FILE, STATUS_FILE
+from .training.run_folder import (
+    CONFIG_FILE,
+    EVAL_DIR,
+    EVAL_FILE,
+    METRICS_FILE,
+    RUN_SPEC_FILE,
+    STATUS_FILE,
+)
 
 # --------------------------------------------------------------------------------------
 # atomic writers
@@ -145,6 +152,7 @@ class RunInfo:
     eval_rows: list[dict[str, str]] = field(default_factory=list)
     error: str | None = None
     tag: str = ""  # a sweep's variant (run.json), e.g. "h512"
+    evaluated: str = "–"  # the checkpoint eval/ evaluated, e.g. "best (step 120000)"
 
     @property
     def label(self) -> str:
@@ -228,7 +236,16 @@ def read_run(path: str | os.PathLike[str]) -> RunInfo:
         eval_rows=read_csv(path / EVAL_DIR / "summary.csv"),
         error=status.get("error"),
         tag=str(spec.get("tag") or ""),
+        evaluated=_evaluated(_read_json(path / EVAL_DIR / EVAL_FILE)),
     )
+
+
+def _evaluated(eval_meta: Mapping[str, Any]) -> str:
+    """Which policy an ``eval.json`` evaluated (from before it was recorded: the latest)."""
+    if not eval_meta:
+        return "–"
+    step = eval_meta.get("checkpoint_step")
+    return str(eval_meta.get("checkpoint", "latest")) + (f" (step {step})" if step else "")
 
 
 # --------------------------------------------------------------------------------------
@@ -425,6 +442,7 @@ def compare_runs(
                 "final return": run.final_return(),
                 "wall time (s)": run.wall_time_s(),
                 "evaluated on": ",".join(r.get("terrain", "") for r in run.eval_rows) or "–",
+                "policy evaluated": run.evaluated,
                 "path": str(run.path),
             }
         )
