@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
 from htssac.campaign import load_campaign
+
+ROOT = Path(__file__).resolve().parents[1]
 
 PENDULUM = """
 env_id = "Pendulum-v1"
@@ -122,3 +125,19 @@ def test_the_sweep_command_takes_a_campaign_a_run_at_a_time(tmp_path, capsys):
     assert [p.name for p in (store / "runs").iterdir()] == ["sac-flat-s0"]
     assert json.loads((store / "runs" / "sac-flat-s0" / "config.json").read_text())["gamma"] == 0.98
     assert "sac-flat-s0" in (store / "report" / "report.md").read_text()
+
+
+@pytest.mark.parametrize(
+    "name, runs", [("methods", 22), ("network-size", 8), ("energy", 6), ("thresholds", 10)]
+)
+def test_the_shipped_campaigns_load(name, runs):
+    """The committed campaign files parse, find their config and layouts, evaluate the
+    best epoch's policy, and plan the runs docs/experiments/README.md promises."""
+    pytest.importorskip("pybullet")  # the recipe's environment options are validated
+    campaign = load_campaign(ROOT / "docs" / "experiments" / name)
+    assert len(campaign.specs) == runs
+    assert campaign.evaluate is not None and campaign.evaluate["checkpoint"] == "best"
+    assert all(spec.config.keep_best and spec.config.eval_episodes == 5 for spec in campaign.specs)
+    stored = campaign.store / "runs"
+    planned = {spec.name for spec in campaign.specs}
+    assert not stored.is_dir() or {p.name for p in stored.iterdir()} <= planned
