@@ -30,6 +30,7 @@ def _fake_run(path, config=None, state="finished", evaluated=True):
         eval_settings = {"terrains": ["flat"], "steps": 20, "episodes": 2, "checkpoint": "best"}
         (path / "eval" / "eval.json").write_text(json.dumps(eval_settings))
         (path / "eval" / "flat" / "trace_ep0.npz").write_bytes(b"trace")
+        (path / "eval" / "flat" / "trace_ep1.npz").write_bytes(b"trace")  # not kept
         (path / "eval" / "flat" / "speed.png").write_bytes(b"png")
     write_status(path, state, 120, 120)
     return path

@@ -4,7 +4,7 @@ A machine here may be replaced between working days, taking its run folders (and
 checkpoints) with it.  A store keeps what outlives it::
 
     STORE/runs/<run>/   config.json, layout.json, metrics.csv, run.json, eval/*.csv|json|md,
-                        eval/<terrain>/trace_ep*.npz, status.json (RESULT_FILES)
+                        eval/<terrain>/trace_ep0.npz, status.json (RESULT_FILES)
     STORE/report/       htssac compare's report, rebuilt from STORE/runs/
 
 The rule, one place:

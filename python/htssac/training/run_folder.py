@@ -44,11 +44,13 @@ RUN_SPEC_FILE = "run.json"
 
 RESULT_FILES = (
     CONFIG_FILE, LAYOUT_FILE, METRICS_FILE, RUN_SPEC_FILE,
-    f"{EVAL_DIR}/*.csv", f"{EVAL_DIR}/*.json", f"{EVAL_DIR}/*.md", f"{EVAL_DIR}/*/trace_ep*.npz",
+    f"{EVAL_DIR}/*.csv", f"{EVAL_DIR}/*.json", f"{EVAL_DIR}/*.md", f"{EVAL_DIR}/*/trace_ep0.npz",
     STATUS_FILE,
 )  # fmt: skip
 """Glob patterns of a run's small results, the status last: what a results store keeps
-(no checkpoint, buffer, TensorBoard log or figure; every figure is rebuilt from these)."""
+(no checkpoint, buffer, TensorBoard log or figure; every figure is rebuilt from these).
+Of the evaluation traces only episode 0's per terrain, the one the plots show: ten runs
+on four terrains would be about 10 MB a run, where every table needs only the CSVs."""
 
 FIXED_ON_RESUME = (
     "algo", "env_id", "terrain", "env_options", "encoder", "hidden_sizes", "history", "seed",
