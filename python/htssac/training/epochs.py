@@ -213,15 +213,14 @@ class Epochs:
 
     def _keep_if_best(self, row: dict) -> None:
         key = best_key(row)
-        if key is None or (self.best is not None and key <= tuple(self.best["key"])):
+        if key is None or (self.best is not None and key <= best_key(self.best)):
             return
         actor = {k: v.detach().cpu().clone() for k, v in self.agent.actor.state_dict().items()}
         self.best = {
             "algo": self.config.algo,
             "step": self.step,
             "epoch": self.epoch,
-            "key": list(key),
-            **{k: row[k] for k in ("walk_rate", "eval_speed", "eval_return")},
+            **{k: row[k] for k in ("walk_rate", "eval_speed", "eval_return")},  # its best_key
             "agent": {"modules": {"actor": actor}},  # what a policy_only load reads
             "meta": self.meta,
         }

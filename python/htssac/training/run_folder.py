@@ -233,7 +233,7 @@ def save_best_checkpoint(run_dir: Path, best: dict | None) -> None:
     ``best.pt``, loadable like ``latest.pt``; ``None`` removes a stale one."""
     from .checkpoint import save_torch
 
-    path = Path(run_dir) / CHECKPOINT_DIR / BEST
+    path = checkpoint_file(run_dir, "best")
     if best is None:
         path.unlink(missing_ok=True)
     else:
