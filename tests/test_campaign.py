@@ -92,7 +92,7 @@ def test_a_campaign_file_plans_its_groups(tmp_path):
         ("[[group]\n", "invalid TOML"),
         (
             "eval_terrains = 'flat'\neval_checkpoint = 'last'\n[[group]]\nalgos = 'sac'\n",
-            "eval_checkpoint must be one of",
+            "evaluation checkpoint must be one of",
         ),
     ],
 )

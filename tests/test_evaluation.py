@@ -9,7 +9,13 @@ import numpy as np
 import pytest
 
 from htssac.channels import CHANNEL_NAMES
-from htssac.evaluation import Trace, evaluate_policy, evaluate_run, parse_terrains
+from htssac.evaluation import (
+    Trace,
+    evaluate_policy,
+    evaluate_run,
+    evaluation_settings,
+    parse_terrains,
+)
 from htssac.layout import HistoryLayout
 
 
@@ -66,6 +72,30 @@ def test_parse_terrains():
     assert parse_terrains("flat, rough") == ["flat", "rough"]
     with pytest.raises(ValueError):
         parse_terrains("moon")
+
+
+def test_evaluation_settings_fill_defaults_and_refuse_bad_values():
+    assert evaluation_settings() == {
+        "terrains": ["flat", "slope", "stairs", "rough"],
+        "steps": 1000,
+        "episodes": 1,
+        "checkpoint": "latest",
+    }
+    assert evaluation_settings("rough,flat", 50, 3, "best") == {
+        "terrains": ["rough", "flat"],
+        "steps": 50,
+        "episodes": 3,
+        "checkpoint": "best",
+    }
+    for bad, named in (
+        ({"steps": 0}, "evaluation steps"),
+        ({"episodes": 2.0}, "evaluation episodes"),
+        ({"steps": True}, "evaluation steps"),
+        ({"checkpoint": "final"}, "evaluation checkpoint"),
+        ({"terrains": "moon"}, "terrain"),
+    ):
+        with pytest.raises(ValueError, match=named):
+            evaluation_settings(**bad)
 
 
 class StandStill:

@@ -41,7 +41,6 @@ from pathlib import Path
 from typing import Any
 
 from .checks import positive_int
-from .choices import CHECKPOINT_CHOICES
 from .fileio import read_toml
 from .sweep import RunSpec, plan_runs
 
@@ -121,23 +120,16 @@ def load_campaign(path: str | os.PathLike[str], cpus_per_run: float | None = Non
         raise ValueError(f"{path}: two groups plan the same run(s) {twice}; give one a tag")
     evaluate = None
     if "eval_terrains" in data:
-        from .evaluation import parse_terrains
+        from .evaluation import evaluation_settings
 
-        evaluate = {
-            "terrains": parse_terrains(data["eval_terrains"]),
-            "steps": positive_int("eval_steps", data.get("eval_steps", 1000)),
-            "episodes": positive_int("eval_episodes", data.get("eval_episodes", 1)),
-            "checkpoint": _checkpoint(data.get("eval_checkpoint", "latest"), path),
-        }
+        keys = ("terrains", "steps", "episodes", "checkpoint")
+        try:
+            evaluate = evaluation_settings(
+                **{key: data[f"eval_{key}"] for key in keys if f"eval_{key}" in data}
+            )
+        except ValueError as exc:
+            raise ValueError(f"{path}: {exc}") from None
     return Campaign(path, str(data.get("title", here.name)), specs, evaluate)
-
-
-def _checkpoint(value: Any, path: Path) -> str:
-    if value not in CHECKPOINT_CHOICES:
-        raise ValueError(
-            f"{path}: eval_checkpoint must be one of {list(CHECKPOINT_CHOICES)}, got {value!r}"
-        )
-    return str(value)
 
 
 def _only(table: Mapping[str, Any], allowed: set[str], where: str) -> None:

@@ -33,6 +33,8 @@ from typing import Any
 
 import numpy as np
 
+from .checks import positive_int
+from .choices import CHECKPOINT_CHOICES
 from .fileio import atomic_write_bytes, atomic_write_csv, atomic_write_json, atomic_write_text
 from .report import atomic_savefig, markdown_table, pyplot, tidy_markdown
 from .training.run_folder import EVAL_DIR, EVAL_FILE
@@ -44,11 +46,20 @@ LEG_NAMES = ("FR", "FL", "RR", "RL")
 MIN_TRANSPORT_DISTANCE = 0.1
 """m a run below which no energy per metre (cost of transport) is given."""
 
+EVAL_STEPS = 1000
+"""Control steps of an evaluation run unless told otherwise: the paper's 10 s at 100 Hz."""
+
+EVAL_EPISODES = 1
+"""Evaluation runs per terrain unless told otherwise."""
+
+EVAL_CHECKPOINT = "latest"
+"""The checkpoint evaluated unless told otherwise (:data:`htssac.choices.CHECKPOINT_CHOICES`)."""
+
 WALK_SPEED = 0.4
 """m/s over the full run that a fall-free run must reach to count as walking (DESIGN.md)."""
 
 
-def walks(speed: float, fell: bool, steps_survived: int, steps: int = 1000) -> bool:
+def walks(speed: float, fell: bool, steps_survived: int, steps: int = EVAL_STEPS) -> bool:
     """The walking criterion of time-to-walk (DESIGN.md): a run of ``steps`` control steps
     that survived all of them without a fall at ``speed`` >= :data:`WALK_SPEED` m/s, the
     speed measured as distance over the full run's duration."""
@@ -67,6 +78,27 @@ def parse_terrains(spec: str | Sequence[str] | None) -> list[str]:
     if not out:
         raise ValueError("no terrain given")
     return list(dict.fromkeys(out))
+
+
+def evaluation_settings(
+    terrains: str | Sequence[str] | None = "all",
+    steps: Any = EVAL_STEPS,
+    episodes: Any = EVAL_EPISODES,
+    checkpoint: Any = EVAL_CHECKPOINT,
+) -> dict[str, Any]:
+    """How each finished run of a sweep or campaign is evaluated: the validated keyword
+    arguments of :func:`evaluate_run`, defaults filled in, in the form that ``eval.json``
+    records them (so that a results store can tell whether a stored run matches)."""
+    if checkpoint not in CHECKPOINT_CHOICES:
+        raise ValueError(
+            f"evaluation checkpoint must be one of {list(CHECKPOINT_CHOICES)}, got {checkpoint!r}"
+        )
+    return {
+        "terrains": parse_terrains(terrains),
+        "steps": positive_int("evaluation steps", steps),
+        "episodes": positive_int("evaluation episodes", episodes),
+        "checkpoint": str(checkpoint),
+    }
 
 
 # --------------------------------------------------------------------------------------
@@ -476,8 +508,8 @@ def evaluate_policy(
     policy: Callable[[np.ndarray], Any],
     out_dir: str | os.PathLike[str],
     terrains: Sequence[str] | str | None = "all",
-    steps: int = 1000,
-    episodes: int = 1,
+    steps: int = EVAL_STEPS,
+    episodes: int = EVAL_EPISODES,
     gif: bool = False,
     seed: int = 0,
     env_factory: EnvFactory | None = None,
@@ -490,8 +522,8 @@ def evaluate_policy(
     ``env_factory(terrain, render)`` makes the environment the policy acts in (default:
     :func:`default_env_factory`).  Episode ``i`` is reset with seed ``seed + i``.
     """
-    if int(steps) < 1 or int(episodes) < 1:
-        raise ValueError("steps and episodes must be >= 1")
+    steps = positive_int("evaluation steps", steps)
+    episodes = positive_int("evaluation episodes", episodes)
     terrain_list = parse_terrains(terrains)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -640,15 +672,15 @@ def _summary_markdown(
 def evaluate_run(
     run_dir: str | os.PathLike[str],
     terrains: Sequence[str] | str | None = "all",
-    steps: int = 1000,
-    episodes: int = 1,
+    steps: int = EVAL_STEPS,
+    episodes: int = EVAL_EPISODES,
     gif: bool = False,
     seed: int = 0,
     out_dir: str | os.PathLike[str] | None = None,
     policy: Any = None,
     env_factory: EnvFactory | None = None,
     log: Callable[[str], None] | None = print,
-    checkpoint: str = "latest",
+    checkpoint: str = EVAL_CHECKPOINT,
 ) -> dict[str, Any]:
     """Load the run's policy (``htssac.training.load_policy``, from its ``checkpoint``:
     ``"latest"`` or ``"best"``) and evaluate it.

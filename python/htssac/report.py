@@ -37,6 +37,7 @@ from .training.run_folder import (
     METRICS_FILE,
     RUN_SPEC_FILE,
     STATUS_FILE,
+    evaluated_checkpoint,
 )
 
 # --------------------------------------------------------------------------------------
@@ -245,7 +246,7 @@ def _evaluated(eval_meta: Mapping[str, Any]) -> str:
     if not eval_meta:
         return "–"
     step = eval_meta.get("checkpoint_step")
-    return str(eval_meta.get("checkpoint", "latest")) + (f" (step {step})" if step else "")
+    return evaluated_checkpoint(eval_meta) + (f" (step {step})" if step else "")
 
 
 # --------------------------------------------------------------------------------------

@@ -36,6 +36,7 @@ from .training.run_folder import (
     EVAL_DIR,
     EVAL_FILE,
     LAYOUT_FILE,
+    evaluated_checkpoint,
     read_state,
     result_files,
 )
@@ -164,12 +165,14 @@ def _evaluation_differs(eval_file: Path, evaluate: Mapping[str, Any]) -> list[st
         done = json.loads(eval_file.read_text())
     except (OSError, ValueError):
         return [f"evaluation ({eval_file.name} unreadable)"]
-    wanted = {"steps": 1000, "episodes": 1, "checkpoint": "latest", **evaluate}
-    done.setdefault("checkpoint", "latest")
+    from .evaluation import evaluation_settings
+
+    wanted = evaluation_settings(**evaluate)
+    done["checkpoint"] = evaluated_checkpoint(done)
     return [
         f"evaluation {key}"
-        for key in ("terrains", "steps", "episodes", "checkpoint")
-        if key in wanted and _canonical(done.get(key)) != _canonical(wanted[key])
+        for key, value in wanted.items()
+        if _canonical(done.get(key)) != _canonical(value)
     ]
 
 

@@ -30,7 +30,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .choices import CHECKPOINT_CHOICES
 from .fileio import atomic_write_json, atomic_write_text
 from .report import markdown_table
 from .store import ResultsStore
@@ -252,15 +251,9 @@ def run_sweep(
             f"need cpus_per_run > 0 and gpus_per_run >= 0, got {cpus_per_run}, {gpus_per_run}"
         )
     if evaluate:
-        for key in ("steps", "episodes"):
-            value = evaluate.get(key, 1)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"evaluation {key} must be an integer >= 1, got {value!r}")
-        if evaluate.get("checkpoint", "latest") not in CHECKPOINT_CHOICES:
-            raise ValueError(
-                f"evaluation checkpoint must be one of {list(CHECKPOINT_CHOICES)}, "
-                f"got {evaluate['checkpoint']!r}"
-            )
+        from .evaluation import evaluation_settings
+
+        evaluate = evaluation_settings(**evaluate)
     names = [s.name for s in specs]
     if len(set(names)) != len(names):
         raise ValueError("two runs of the sweep share a folder name")

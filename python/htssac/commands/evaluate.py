@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from htssac.choices import CHECKPOINT_CHOICES
+from htssac.evaluation import EVAL_CHECKPOINT, EVAL_EPISODES, EVAL_STEPS
 
 HELP = "evaluate a trained run on terrains: speed, falls, yaw MSE, Y deviation, traces, plots"
 DESCRIPTION = (
@@ -21,13 +22,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--terrains", default="all", help="all, or a comma list of flat,slope,stairs,rough"
     )
-    parser.add_argument("--steps", type=int, default=1000, help="control steps per run")
-    parser.add_argument("--episodes", type=int, default=1, help="runs per terrain")
+    parser.add_argument("--steps", type=int, default=EVAL_STEPS, help="control steps per run")
+    parser.add_argument("--episodes", type=int, default=EVAL_EPISODES, help="runs per terrain")
     parser.add_argument("--seed", type=int, default=0, help="seed of episode 0 (then +1, ...)")
     parser.add_argument(
         "--checkpoint",
         choices=CHECKPOINT_CHOICES,
-        default="latest",
+        default=EVAL_CHECKPOINT,
         help="latest: the last checkpoint; best: the best evaluated epoch's (checkpoints/best.pt)",
     )
     parser.add_argument("--gif", action="store_true", help="also write a GIF of episode 0")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from htssac.choices import CHECKPOINT_CHOICES
+from htssac.evaluation import EVAL_CHECKPOINT, EVAL_EPISODES, EVAL_STEPS
 
 HELP = "method × seed × terrain sweep on Ray (local or cluster), resumable; compare reads it"
 DESCRIPTION = (
@@ -81,13 +82,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="evaluate each finished run on these terrains (all or a comma list; omitted: no evaluation)",
     )
     parser.add_argument(
-        "--eval-steps", type=int, default=1000, help="control steps per evaluation run"
+        "--eval-steps", type=int, default=EVAL_STEPS, help="control steps per evaluation run"
     )
-    parser.add_argument("--eval-episodes", type=int, default=1, help="evaluation runs per terrain")
+    parser.add_argument(
+        "--eval-episodes", type=int, default=EVAL_EPISODES, help="evaluation runs per terrain"
+    )
     parser.add_argument(
         "--eval-checkpoint",
         choices=CHECKPOINT_CHOICES,
-        default="latest",
+        default=EVAL_CHECKPOINT,
         help="the policy evaluated: the last checkpoint, or the best evaluated epoch's",
     )
     parser.add_argument(
@@ -182,11 +185,8 @@ def _plan_from_options(args: argparse.Namespace) -> list:
 def _evaluate_from_options(args: argparse.Namespace) -> dict | None:
     if not getattr(args, "eval_terrains", None):
         return None
-    from htssac.evaluation import parse_terrains
+    from htssac.evaluation import evaluation_settings
 
-    return {
-        "terrains": parse_terrains(args.eval_terrains),
-        "steps": args.eval_steps,
-        "episodes": args.eval_episodes,
-        "checkpoint": args.eval_checkpoint,
-    }
+    return evaluation_settings(
+        args.eval_terrains, args.eval_steps, args.eval_episodes, args.eval_checkpoint
+    )

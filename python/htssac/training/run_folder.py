@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -77,6 +78,12 @@ def checkpoint_file(run_dir: Path, which: str = "latest") -> Path:
     if which not in CHECKPOINTS:
         raise ValueError(f"unknown checkpoint {which!r}; expected one of {list(CHECKPOINTS)}")
     return Path(run_dir) / CHECKPOINT_DIR / CHECKPOINTS[which]
+
+
+def evaluated_checkpoint(eval_meta: Mapping[str, Any]) -> str:
+    """Which checkpoint an ``eval.json`` evaluated (one from before it was recorded: the
+    latest)."""
+    return str(eval_meta.get("checkpoint", "latest"))
 
 
 def is_run_folder(path: Path) -> bool:
