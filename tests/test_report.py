@@ -184,3 +184,49 @@ def test_compare_states_hts_sac_minus_sac_per_terrain(tmp_path):
     assert (tmp_path / "report" / "hts_minus_sac.csv").is_file()
     # a report without both methods has no such section
     assert compare_runs(runs[:3], tmp_path / "only-hts")["hts_minus_sac"] == []
+
+
+def _set_flat(run, fall_rate, first_walk_epoch=None):
+    """Give a fake run a flat fall rate and walk_rate > 0 from ``first_walk_epoch`` on."""
+    path = run / "eval" / "summary.csv"
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    rows[0]["fall_rate"] = fall_rate
+    atomic_write_csv(path, rows, list(rows[0]))
+    with open(run / "metrics.csv", newline="") as fh:
+        metrics = list(csv.DictReader(fh))
+    for row in metrics:
+        walked = first_walk_epoch is not None and int(row["epoch"]) >= first_walk_epoch
+        row["walk_rate"] = 0.4 if walked else 0.0
+    atomic_write_csv(run / "metrics.csv", metrics, list(metrics[0]))
+
+
+def test_report_says_whether_each_method_walks_and_how_soon(tmp_path):
+    # HTS-SAC: 0.5 m/s, falls 0.1 and 0.3 (mean 0.2: walks); SAC: falls 0.3 and 0.5 (no);
+    # TD3: fast enough to walk but 0.39 m/s on flat (no); PPO: no flat evaluation.
+    hts = [fake_run(tmp_path, "hts-sac", s, 900, 0.5) for s in range(2)]
+    sac = [fake_run(tmp_path, "sac", s, 900, 0.5) for s in range(2)]
+    td3 = fake_run(tmp_path, "td3", 0, 900, 0.39)
+    ppo = fake_run(tmp_path, "ppo", 0, 900, 0.5, with_eval=False)
+    _set_flat(hts[0], 0.1, first_walk_epoch=3)  # step 300 at 6 s
+    _set_flat(hts[1], 0.3, first_walk_epoch=6)  # step 600 at 12 s
+    _set_flat(sac[0], 0.3, first_walk_epoch=2)
+    _set_flat(sac[1], 0.5)  # never walked in training
+    data = compare_runs([*hts, *sac, td3, ppo], tmp_path / "report")
+    walking = {row["method"]: row for row in data["walking"]}
+    assert walking["HTS-SAC"]["walks"] is True
+    assert walking["HTS-SAC"]["flat_fall_rate"] == pytest.approx(0.2)
+    assert walking["HTS-SAC"]["runs_walked_in_training"] == 2
+    assert walking["HTS-SAC"]["walk_step_median"] == 450
+    assert walking["HTS-SAC"]["walk_min_median"] == pytest.approx(9.0 / 60)
+    assert walking["SAC"]["walks"] is False
+    assert walking["SAC"]["runs_walked_in_training"] == 1
+    assert walking["SAC"]["walk_step_median"] == 200
+    assert walking["TD3"]["walks"] is False
+    assert walking["PPO"]["walks"] is None
+    assert math.isnan(walking["PPO"]["walk_step_median"])
+    md = (tmp_path / "report" / "report.md").read_text()
+    assert "| HTS-SAC | 0.500 | 0.20 | yes | 2 of 2 | 450 | 0.1 |" in md
+    assert "| PPO | – | – | – | 0 of 1 | – | – |" in md
+    with open(tmp_path / "report" / "walking.csv", newline="") as fh:
+        assert [row["method"] for row in csv.DictReader(fh)] == ["HTS-SAC", "SAC", "TD3", "PPO"]

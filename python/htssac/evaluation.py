@@ -59,6 +59,16 @@ WALK_SPEED = 0.4
 """m/s over the full run that a fall-free run must reach to count as walking (DESIGN.md)."""
 
 
+MAX_WALKING_FALL_RATE = 0.2
+"""The largest flat fall rate, mean over a method's seeds, at which the method walks
+(issue 14: >= :data:`WALK_SPEED` m/s and at most 20 % of the runs fall)."""
+
+
+def method_walks(mean_speed: float, mean_fall_rate: float) -> bool:
+    """Whether a method walks on a terrain by its seeds' mean speed and mean fall rate."""
+    return float(mean_speed) >= WALK_SPEED and float(mean_fall_rate) <= MAX_WALKING_FALL_RATE
+
+
 def walks(speed: float, fell: bool, steps_survived: int, steps: int = EVAL_STEPS) -> bool:
     """The walking criterion of time-to-walk (DESIGN.md): a run of ``steps`` control steps
     that survived all of them without a fall at ``speed`` >= :data:`WALK_SPEED` m/s, the

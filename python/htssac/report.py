@@ -182,6 +182,14 @@ class RunInfo:
         vals = [v for v in vals if math.isfinite(v)]
         return max(vals) if vals else float("nan")
 
+    def first_walk(self) -> tuple[float, float] | None:
+        """(step, wall time in s) of the first training evaluation in which a run walked
+        (``walk_rate`` > 0: time to walk); ``None`` if none did or none was recorded."""
+        for row in self.metrics:
+            if _float(row.get("walk_rate")) > 0:
+                return _float(row.get("step")), _float(row.get("wall_time_s"))
+        return None
+
     def eval_value(self, terrain: str, column: str) -> float:
         for row in self.eval_rows:
             if row.get("terrain") == terrain:
@@ -544,12 +552,19 @@ def compare_runs(
             )
         atomic_write_csv(out / "hts_minus_sac.csv", diff_rows, list(diff_rows[0]))
 
+    # ---- issue 14's question: does each method walk on flat, and how soon
+    walk_rows = _walking_rows(groups)
+    atomic_write_csv(out / "walking.csv", walk_rows, list(walk_rows[0]))
+
     # ---- plots
     curves_drawn = _plot_reward_curves(groups, out / "reward_curves.png")
     if terrains:
         _plot_speed(groups, terrains, out / "speed_per_terrain.png")
 
     # ---- Markdown
+    from .evaluation import MAX_WALKING_FALL_RATE as max_fall
+    from .evaluation import WALK_SPEED as walk_speed
+
     t_cols = ["method"] + terrains + ["all terrains"]
     md = [f"# {title}\n"]
     md.append(
@@ -611,6 +626,15 @@ def compare_runs(
                 "\nDifference of the mean speeds over seeds with Welch's 80% interval; an "
                 "interval that holds 0 does not tell the methods apart.\n"
             )
+        md.append("\n## Does it walk? Flat ground, mean over seeds, and time to walk\n")
+        md.append(_walking_table(walk_rows))
+        md.append(
+            f"\nA method walks when its seeds' mean flat speed is ≥ {walk_speed} m/s and their "
+            f"mean flat fall rate ≤ {max_fall:.0%}. Time to walk: the training step and wall "
+            "time at which a run's evaluation first had a walking run (the full run without a "
+            "fall at ≥ "
+            f"{walk_speed} m/s), median over the runs that did.\n"
+        )
         md.append("\n## Fall rate per terrain\n")
         md.append(markdown_table(fall_pretty, t_cols))
         md.append("\n## Yaw-angle MSE per terrain, rad² (Table 5)\n")
@@ -645,10 +669,58 @@ def compare_runs(
         "energy": energy_raw,
         "energy_per_metre": cot_raw,
         "hts_minus_sac": diff_rows,
+        "walking": walk_rows,
         "terrains": terrains,
     }
     atomic_write_json(out / "report.json", data)
     return data
+
+
+def _walking_rows(groups: Mapping[str, list[RunInfo]]) -> list[dict[str, Any]]:
+    """Per method: flat speed and fall rate, means over its seeds; whether it walks
+    (:func:`htssac.evaluation.method_walks`; ``None`` without a flat evaluation); how
+    many of its runs walked in a training evaluation, and their median time to walk."""
+    from .evaluation import method_walks
+
+    rows = []
+    for label, rs in groups.items():
+        speed, _, n_speed = mean_std(r.eval_value("flat", "speed_mean") for r in rs)
+        fall, _, n_fall = mean_std(r.eval_value("flat", "fall_rate") for r in rs)
+        firsts = np.array([w for w in (r.first_walk() for r in rs) if w is not None])
+        rows.append(
+            {
+                "method": label,
+                "runs": len(rs),
+                "flat_speed": speed,
+                "flat_fall_rate": fall,
+                "walks": method_walks(speed, fall) if n_speed and n_fall else None,
+                "runs_walked_in_training": len(firsts),
+                "walk_step_median": float(np.median(firsts[:, 0])) if len(firsts) else math.nan,
+                "walk_min_median": float(np.median(firsts[:, 1])) / 60 if len(firsts) else math.nan,
+            }
+        )
+    return rows
+
+
+def _walking_table(rows: Sequence[Mapping[str, Any]]) -> str:
+    """:func:`_walking_rows` as the report's Markdown table."""
+
+    def shown(value: float, digits: int) -> str:
+        return f"{value:.{digits}f}" if math.isfinite(value) else "–"
+
+    shown_rows = [
+        {
+            "method": row["method"],
+            "flat speed (m/s)": shown(row["flat_speed"], 3),
+            "flat fall rate": shown(row["flat_fall_rate"], 2),
+            "walks": {True: "yes", False: "no", None: "–"}[row["walks"]],
+            "runs that walked in training": f"{row['runs_walked_in_training']} of {row['runs']}",
+            "time to walk (steps)": shown(row["walk_step_median"], 0),
+            "time to walk (min)": shown(row["walk_min_median"], 1),
+        }
+        for row in rows
+    ]
+    return markdown_table(shown_rows, list(shown_rows[0]))
 
 
 def tidy_markdown(text: str) -> str:
