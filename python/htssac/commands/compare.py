@@ -12,8 +12,10 @@ HELP = "compare runs: reward curves (80%% bands), speed per terrain, yaw MSE, fi
 DESCRIPTION = (
     "Read run folders (config.json, metrics.csv, status.json, eval/summary.csv) and write "
     "REPORT_DIR/report.md (and report.html) with reward curves and 80% confidence bands "
-    "over seeds (Fig. 6), speed per terrain (Fig. 10), yaw-angle MSE (Table 5), fall rates "
-    "and final rewards (Table 3), plus CSV tables. Every run is listed. A folder holding "
+    "over seeds (Fig. 6), speed per terrain (Fig. 10), yaw-angle MSE (Table 5), fall rates, "
+    "energy, final rewards (Table 3), HTS-SAC - SAC with its 80% interval, and whether each "
+    "method walks on flat (mean speed >= 0.4 m/s, mean fall rate <= 20%) with its time to "
+    "walk, plus CSV tables. Every run is listed. A folder holding "
     "run folders (a sweep) may be given instead of the runs, or a results store (its "
     "finished runs under STORE/runs/)."
 )
