@@ -97,7 +97,7 @@ class ResultsStore:
     ) -> None:
         """Refuse a done run trained with other settings than ``config`` (a TrainConfig)
         or evaluated otherwise than ``evaluate`` (keyword arguments of
-        :func:`htssac.evaluation.evaluate_run`; ``None``: not compared)."""
+        :func:`htssac.evaluation.evaluation_settings`; ``None``: not compared)."""
         path = self.run_path(name)
         try:
             stored = json.loads((path / CONFIG_FILE).read_text())

@@ -175,8 +175,8 @@ def execute_run(
 ) -> dict[str, Any]:
     """Train one run (body of the Ray task); never raises for a training error.
 
-    ``evaluate`` (keyword arguments of :func:`htssac.evaluation.evaluate_run`, e.g.
-    ``{"terrains": "all", "steps": 1000}``) evaluates the trained run into ``eval/``
+    ``evaluate`` (:func:`htssac.evaluation.evaluation_settings`, e.g.
+    ``{"terrains": ["flat"], "steps": 1000, "episodes": 1, "checkpoint": "latest"}``) evaluates the trained run into ``eval/``
     unless an evaluation is there already.
     """
     from .pipeline import train_or_resume
@@ -234,7 +234,8 @@ def run_sweep(
 
     Finished runs are skipped without starting a task.  ``train_fn(config, run_dir,
     resume=...)`` replaces :func:`htssac.training.train` (it is shipped to the workers).
-    ``evaluate``: see :func:`execute_run` (finished runs lacking an evaluation get one).
+    ``evaluate``: keyword arguments of :func:`htssac.evaluation.evaluation_settings`
+    (finished runs lacking an evaluation get one, see :func:`execute_run`).
     ``ship_code``: with ``address``, upload this ``htssac`` package to the cluster's
     workers (Ray runtime environment ``py_modules``) instead of relying on an install
     there.  Run folders must be on storage that the driver and the workers share.
