@@ -92,8 +92,18 @@ def test_a_campaign_file_plans_its_groups(tmp_path):
         ("[[group]\n", "invalid TOML"),
         (
             "eval_terrains = 'flat'\neval_checkpoint = 'last'\n[[group]]\nalgos = 'sac'\n",
-            "evaluation checkpoint must be one of",
+            "eval_checkpoint must be one of",
         ),
+        (
+            "eval_terrains = 'flat'\neval_steps = 0\n[[group]]\nalgos = 'sac'\n",
+            "eval_steps must be a positive integer",
+        ),
+        (
+            "eval_terrains = 'flat'\neval_episodes = 2.5\n[[group]]\nalgos = 'sac'\n",
+            "eval_episodes must be a positive integer",
+        ),
+        ("eval_terrains = 5\n[[group]]\nalgos = 'sac'\n", "eval_terrains: terrains must be"),
+        ("eval_terrains = 'moon'\n[[group]]\nalgos = 'sac'\n", "eval_terrains: unknown terrain"),
     ],
 )
 def test_a_bad_campaign_file_is_refused_with_its_name(tmp_path, text, match):

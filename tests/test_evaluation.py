@@ -92,10 +92,15 @@ def test_evaluation_settings_fill_defaults_and_refuse_bad_values():
         ({"episodes": 2.0}, "evaluation episodes"),
         ({"steps": True}, "evaluation steps"),
         ({"checkpoint": "final"}, "evaluation checkpoint"),
-        ({"terrains": "moon"}, "terrain"),
+        ({"terrains": "moon"}, "evaluation terrains: unknown terrain"),
+        ({"terrains": 5}, "evaluation terrains: terrains must be"),
+        ({"gif": True}, r"unknown evaluation setting\(s\) \['gif'\]"),
     ):
         with pytest.raises(ValueError, match=named):
             evaluation_settings(**bad)
+    assert evaluation_settings("flat", np.int64(20), np.int32(2))["steps"] == 20
+    with pytest.raises(ValueError, match="eval_steps"):
+        evaluation_settings(steps=-1, prefix="eval_")
 
 
 class StandStill:

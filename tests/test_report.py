@@ -187,7 +187,10 @@ def test_compare_states_hts_sac_minus_sac_per_terrain(tmp_path):
 
 
 def _set_flat(run, fall_rate, first_walk_epoch=None):
-    """Give a fake run a flat fall rate and walk_rate > 0 from ``first_walk_epoch`` on."""
+    """Give a fake run a flat fall rate, 1000-step training evaluations and walk_rate > 0
+    from ``first_walk_epoch`` on."""
+    config = json.loads((run / "config.json").read_text())
+    atomic_write_json(run / "config.json", {**config, "eval_steps": 1000})
     path = run / "eval" / "summary.csv"
     with open(path, newline="") as fh:
         rows = list(csv.DictReader(fh))
@@ -203,11 +206,12 @@ def _set_flat(run, fall_rate, first_walk_epoch=None):
 
 def test_report_says_whether_each_method_walks_and_how_soon(tmp_path):
     # HTS-SAC: 0.5 m/s, falls 0.1 and 0.3 (mean 0.2: walks); SAC: falls 0.3 and 0.5 (no);
-    # TD3: fast enough to walk but 0.39 m/s on flat (no); PPO: no flat evaluation.
+    # TD3: never falls but 0.39 m/s on flat (no); PPO: no flat evaluation.
     hts = [fake_run(tmp_path, "hts-sac", s, 900, 0.5) for s in range(2)]
     sac = [fake_run(tmp_path, "sac", s, 900, 0.5) for s in range(2)]
     td3 = fake_run(tmp_path, "td3", 0, 900, 0.39)
     ppo = fake_run(tmp_path, "ppo", 0, 900, 0.5, with_eval=False)
+    _set_flat(td3, 0.0)
     _set_flat(hts[0], 0.1, first_walk_epoch=3)  # step 300 at 6 s
     _set_flat(hts[1], 0.3, first_walk_epoch=6)  # step 600 at 12 s
     _set_flat(sac[0], 0.3, first_walk_epoch=2)
@@ -226,7 +230,33 @@ def test_report_says_whether_each_method_walks_and_how_soon(tmp_path):
     assert walking["PPO"]["walks"] is None
     assert math.isnan(walking["PPO"]["walk_step_median"])
     md = (tmp_path / "report" / "report.md").read_text()
-    assert "| HTS-SAC | 0.500 | 0.20 | yes | 2 of 2 | 450 | 0.1 |" in md
-    assert "| PPO | – | – | – | 0 of 1 | – | – |" in md
+    assert "| HTS-SAC | 2 | 0.500 | 0.20 | yes | 2 of 2 | 450 | 0.1 |" in md
+    assert "| PPO | 0 | – | – | – | 0 of 0 | – | – |" in md
     with open(tmp_path / "report" / "walking.csv", newline="") as fh:
         assert [row["method"] for row in csv.DictReader(fh)] == ["HTS-SAC", "SAC", "TD3", "PPO"]
+
+
+def test_walking_verdict_at_exactly_the_fall_limit_and_untimed_runs(tmp_path):
+    # three seeds that each fell in 2 of 10 runs: the mean is 0.2 (not 0.20000000000000004)
+    runs = [fake_run(tmp_path, "sac", s, 900, 0.5) for s in range(3)]
+    for run in runs:
+        _set_flat(run, 0.2, first_walk_epoch=2)
+    # not timed: trained on slope; 300-step training evaluations; no walk_rate column
+    slope = fake_run(tmp_path / "slope", "sac", 7, 900, 0.5)
+    _set_flat(slope, 0.2, first_walk_epoch=1)
+    config = json.loads((slope / "config.json").read_text())
+    atomic_write_json(slope / "config.json", {**config, "terrain": "slope"})
+    short = fake_run(tmp_path / "short", "sac", 8, 900, 0.5)
+    _set_flat(short, 0.2, first_walk_epoch=1)
+    config = json.loads((short / "config.json").read_text())
+    atomic_write_json(short / "config.json", {**config, "eval_steps": 300})
+    old = fake_run(tmp_path / "old", "sac", 9, 900, 0.5)
+    _set_flat(old, 0.2)
+    with open(old / "metrics.csv", newline="") as fh:
+        rows = [{k: v for k, v in r.items() if k != "walk_rate"} for r in csv.DictReader(fh)]
+    atomic_write_csv(old / "metrics.csv", rows, list(rows[0]))
+    data = compare_runs([*runs, slope, short, old], tmp_path / "report")
+    (row,) = data["walking"]
+    assert row["walks"] is True and row["flat_n"] == 6
+    assert row["timed_runs"] == 3 and row["runs_walked_in_training"] == 3
+    assert row["walk_step_median"] == 200

@@ -95,6 +95,15 @@ def test_a_stored_run_must_match_the_campaign_settings(tmp_path):
     other = {**evaluate, "episodes": 10, "checkpoint": "latest"}
     with pytest.raises(ValueError, match=r"evaluation episodes, evaluation checkpoint"):
         store.check_matches("r", _config(), other)
+    # an eval.json from before the checkpoint was recorded evaluated the latest one, and
+    # an evaluation that names no terrains means all four
+    eval_file = store.run_path("r") / "eval" / "eval.json"
+    eval_file.write_text(json.dumps({"terrains": ["flat"], "steps": 20, "episodes": 2}))
+    store.check_matches("r", _config(), {**evaluate, "checkpoint": "latest"})
+    with pytest.raises(ValueError, match=r"\(evaluation checkpoint\)"):
+        store.check_matches("r", _config(), evaluate)
+    with pytest.raises(ValueError, match=r"\(evaluation terrains\)"):
+        store.check_matches("r", _config(), {"steps": 20, "episodes": 2})
 
 
 def test_a_campaign_of_two_tiny_runs_across_machines(tmp_path, monkeypatch):

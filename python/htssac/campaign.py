@@ -125,7 +125,8 @@ def load_campaign(path: str | os.PathLike[str], cpus_per_run: float | None = Non
         keys = ("terrains", "steps", "episodes", "checkpoint")
         try:
             evaluate = evaluation_settings(
-                **{key: data[f"eval_{key}"] for key in keys if f"eval_{key}" in data}
+                **{key: data[f"eval_{key}"] for key in keys if f"eval_{key}" in data},
+                prefix="eval_",
             )
         except ValueError as exc:
             raise ValueError(f"{path}: {exc}") from None

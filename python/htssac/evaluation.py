@@ -65,8 +65,10 @@ MAX_WALKING_FALL_RATE = 0.2
 
 
 def method_walks(mean_speed: float, mean_fall_rate: float) -> bool:
-    """Whether a method walks on a terrain by its seeds' mean speed and mean fall rate."""
-    return float(mean_speed) >= WALK_SPEED and float(mean_fall_rate) <= MAX_WALKING_FALL_RATE
+    """Whether a method walks on a terrain by its seeds' mean speed and mean fall rate
+    (a mean of fall rates that are exactly 20 % each counts as 20 %, not 20.000...04 %)."""
+    fall_rate = round(float(mean_fall_rate), 9)
+    return float(mean_speed) >= WALK_SPEED and fall_rate <= MAX_WALKING_FALL_RATE
 
 
 def walks(speed: float, fell: bool, steps_survived: int, steps: int = EVAL_STEPS) -> bool:
@@ -78,6 +80,9 @@ def walks(speed: float, fell: bool, steps_survived: int, steps: int = EVAL_STEPS
 
 def parse_terrains(spec: str | Sequence[str] | None) -> list[str]:
     """``"all"`` / ``None`` → the four terrains; ``"flat,slope"`` → those (validated)."""
+    if spec is not None and not isinstance(spec, str):
+        if not isinstance(spec, Sequence) or not all(isinstance(t, str) for t in spec):
+            raise ValueError(f"terrains must be a comma list or a list of names, got {spec!r}")
     if spec is None or spec == "all" or (not isinstance(spec, str) and list(spec) == ["all"]):
         return list(TERRAINS)
     items = spec.split(",") if isinstance(spec, str) else list(spec)
@@ -95,18 +100,32 @@ def evaluation_settings(
     steps: Any = EVAL_STEPS,
     episodes: Any = EVAL_EPISODES,
     checkpoint: Any = EVAL_CHECKPOINT,
+    *,
+    prefix: str = "evaluation ",
+    **unknown: Any,
 ) -> dict[str, Any]:
     """How each finished run of a sweep or campaign is evaluated: the validated keyword
     arguments of :func:`evaluate_run`, defaults filled in, in the form that ``eval.json``
-    records them (so that a results store can tell whether a stored run matches)."""
+    records them (so that a results store can tell whether a stored run matches).
+
+    Errors name a setting as ``prefix + name`` (a campaign file: ``eval_steps``)."""
+    if unknown:
+        raise ValueError(
+            f"unknown {prefix}setting(s) {sorted(unknown)}; "
+            "expected terrains, steps, episodes, checkpoint"
+        )
     if checkpoint not in CHECKPOINT_CHOICES:
         raise ValueError(
-            f"evaluation checkpoint must be one of {list(CHECKPOINT_CHOICES)}, got {checkpoint!r}"
+            f"{prefix}checkpoint must be one of {list(CHECKPOINT_CHOICES)}, got {checkpoint!r}"
         )
+    try:
+        terrain_list = parse_terrains(terrains)
+    except ValueError as exc:
+        raise ValueError(f"{prefix}terrains: {exc}") from None
     return {
-        "terrains": parse_terrains(terrains),
-        "steps": positive_int("evaluation steps", steps),
-        "episodes": positive_int("evaluation episodes", episodes),
+        "terrains": terrain_list,
+        "steps": positive_int(f"{prefix}steps", steps),
+        "episodes": positive_int(f"{prefix}episodes", episodes),
         "checkpoint": str(checkpoint),
     }
 

@@ -28,6 +28,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from .checks import positive_int
 from .fileio import atomic_write_json, atomic_write_text
 from .report import compare_runs, markdown_table
 from .training.run_folder import (
@@ -238,8 +239,7 @@ def run_pipeline(
     run.mkdir(parents=True, exist_ok=True)
     settings = replace(settings, terrains=tuple(parse_terrains(list(settings.terrains))))
     for name in ("buffer_steps", "hts_steps", "eval_steps", "eval_episodes"):
-        if int(getattr(settings, name)) < 1:
-            raise ValueError(f"{name} must be >= 1, got {getattr(settings, name)}")
+        positive_int(name, getattr(settings, name))
     if settings.baselines:
         from htssac.training import ALGOS
 

@@ -8,8 +8,9 @@ Two parts:
 * :func:`compare_runs`: reads run folders (``config.json``, ``metrics.csv``,
   ``status.json``, ``eval/summary.csv``) and writes one Markdown report (plus a small
   HTML twin) with the paper's cross-method views: reward curves with 80% confidence bands
-  (Fig. 6), speed per terrain (Fig. 10), yaw-angle MSE (Table 5) and final rewards
-  (Table 3).
+  (Fig. 6), final rewards (Table 3), speed per terrain (Fig. 10), HTS-SAC − SAC with its
+  80% interval, fall rate, yaw-angle MSE and Y deviation (Table 5), energy and energy per
+  metre (Figs. 17–19), and whether each method walks on flat, with its time to walk.
 """
 
 from __future__ import annotations
@@ -154,6 +155,7 @@ class RunInfo:
     error: str | None = None
     tag: str = ""  # a sweep's variant (run.json), e.g. "h512"
     evaluated: str = "–"  # the checkpoint eval/ evaluated, e.g. "best (step 120000)"
+    train_eval_steps: int | None = None  # control steps of each training-time evaluation run
 
     @property
     def label(self) -> str:
@@ -182,12 +184,26 @@ class RunInfo:
         vals = [v for v in vals if math.isfinite(v)]
         return max(vals) if vals else float("nan")
 
+    def timed(self) -> bool:
+        """Whether the run's training evaluations can time its walk: it trains on flat,
+        evaluates full-length runs, and ``metrics.csv`` records ``walk_rate``."""
+        from .evaluation import EVAL_STEPS
+
+        return (
+            self.terrain == "flat"
+            and (self.train_eval_steps or 0) >= EVAL_STEPS
+            and any("walk_rate" in row for row in self.metrics)
+        )
+
     def first_walk(self) -> tuple[float, float] | None:
-        """(step, wall time in s) of the first training evaluation in which a run walked
-        (``walk_rate`` > 0: time to walk); ``None`` if none did or none was recorded."""
+        """Time to walk of a :meth:`timed` run: (step, wall time in s) of its first
+        training evaluation with a walking run (``walk_rate`` > 0); ``None`` if none."""
+        if not self.timed():
+            return None
         for row in self.metrics:
-            if _float(row.get("walk_rate")) > 0:
-                return _float(row.get("step")), _float(row.get("wall_time_s"))
+            step, wall = _float(row.get("step")), _float(row.get("wall_time_s"))
+            if _float(row.get("walk_rate")) > 0 and math.isfinite(step) and math.isfinite(wall):
+                return step, wall
         return None
 
     def eval_value(self, terrain: str, column: str) -> float:
@@ -246,6 +262,7 @@ def read_run(path: str | os.PathLike[str]) -> RunInfo:
         error=status.get("error"),
         tag=str(spec.get("tag") or ""),
         evaluated=_evaluated(_read_json(path / EVAL_DIR / EVAL_FILE)),
+        train_eval_steps=_whole(config.get("eval_steps"), "eval_steps", config_file),
     )
 
 
@@ -562,6 +579,7 @@ def compare_runs(
         _plot_speed(groups, terrains, out / "speed_per_terrain.png")
 
     # ---- Markdown
+    from .evaluation import EVAL_STEPS
     from .evaluation import MAX_WALKING_FALL_RATE as max_fall
     from .evaluation import WALK_SPEED as walk_speed
 
@@ -593,6 +611,17 @@ def compare_runs(
     md.append(
         "\nMean ± sample std over runs of the last logged return (the reward-curve column "
         "above); `paper`: the paper's final cumulative training rewards, 20 runs each.\n"
+    )
+    md.append("\n## Does it walk? Flat ground, mean over seeds, and time to walk\n")
+    md.append(_walking_table(walk_rows))
+    md.append(
+        f"\nA method walks when the mean flat speed of its seeds evaluated on flat is ≥ "
+        f"{walk_speed} m/s and their mean flat fall rate ≤ {max_fall:.0%}. Time to walk: "
+        "the training step and wall time (summed over a run's sessions, each on its own "
+        "machine) of a run's first training evaluation with a walking run (the full "
+        f"{EVAL_STEPS}-step run without a fall at ≥ {walk_speed} m/s), median over the runs "
+        f"that walked; only runs trained on flat with {EVAL_STEPS}-step evaluations are "
+        "timed.\n"
     )
     if terrains:
         md.append("\n## Average forward speed per terrain, m/s (Fig. 10)\n")
@@ -626,15 +655,6 @@ def compare_runs(
                 "\nDifference of the mean speeds over seeds with Welch's 80% interval; an "
                 "interval that holds 0 does not tell the methods apart.\n"
             )
-        md.append("\n## Does it walk? Flat ground, mean over seeds, and time to walk\n")
-        md.append(_walking_table(walk_rows))
-        md.append(
-            f"\nA method walks when its seeds' mean flat speed is ≥ {walk_speed} m/s and their "
-            f"mean flat fall rate ≤ {max_fall:.0%}. Time to walk: the training step and wall "
-            "time at which a run's evaluation first had a walking run (the full run without a "
-            "fall at ≥ "
-            f"{walk_speed} m/s), median over the runs that did.\n"
-        )
         md.append("\n## Fall rate per terrain\n")
         md.append(markdown_table(fall_pretty, t_cols))
         md.append("\n## Yaw-angle MSE per terrain, rad² (Table 5)\n")
@@ -677,9 +697,10 @@ def compare_runs(
 
 
 def _walking_rows(groups: Mapping[str, list[RunInfo]]) -> list[dict[str, Any]]:
-    """Per method: flat speed and fall rate, means over its seeds; whether it walks
-    (:func:`htssac.evaluation.method_walks`; ``None`` without a flat evaluation); how
-    many of its runs walked in a training evaluation, and their median time to walk."""
+    """Per method: flat speed and fall rate, means over its seeds evaluated on flat;
+    whether it walks (:func:`htssac.evaluation.method_walks`; ``None`` without a flat
+    evaluation); how many of its :meth:`RunInfo.timed` runs walked in a training
+    evaluation, and their median time to walk."""
     from .evaluation import method_walks
 
     rows = []
@@ -691,9 +712,11 @@ def _walking_rows(groups: Mapping[str, list[RunInfo]]) -> list[dict[str, Any]]:
             {
                 "method": label,
                 "runs": len(rs),
+                "flat_n": min(n_speed, n_fall),
                 "flat_speed": speed,
                 "flat_fall_rate": fall,
                 "walks": method_walks(speed, fall) if n_speed and n_fall else None,
+                "timed_runs": sum(r.timed() for r in rs),
                 "runs_walked_in_training": len(firsts),
                 "walk_step_median": float(np.median(firsts[:, 0])) if len(firsts) else math.nan,
                 "walk_min_median": float(np.median(firsts[:, 1])) / 60 if len(firsts) else math.nan,
@@ -711,10 +734,11 @@ def _walking_table(rows: Sequence[Mapping[str, Any]]) -> str:
     shown_rows = [
         {
             "method": row["method"],
+            "seeds on flat": row["flat_n"],
             "flat speed (m/s)": shown(row["flat_speed"], 3),
             "flat fall rate": shown(row["flat_fall_rate"], 2),
             "walks": {True: "yes", False: "no", None: "–"}[row["walks"]],
-            "runs that walked in training": f"{row['runs_walked_in_training']} of {row['runs']}",
+            "walked in training": f"{row['runs_walked_in_training']} of {row['timed_runs']}",
             "time to walk (steps)": shown(row["walk_step_median"], 0),
             "time to walk (min)": shown(row["walk_min_median"], 1),
         }

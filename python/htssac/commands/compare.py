@@ -5,19 +5,20 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from htssac.evaluation import MAX_WALKING_FALL_RATE, WALK_SPEED
 from htssac.store import ResultsStore, is_store
 from htssac.training.run_folder import CONFIG_FILE, METRICS_FILE
 
-HELP = "compare runs: reward curves (80%% bands), speed per terrain, yaw MSE, final rewards"
+HELP = "compare runs: reward curves (80%% bands), per-terrain tables, HTS-SAC - SAC, does it walk"
 DESCRIPTION = (
     "Read run folders (config.json, metrics.csv, status.json, eval/summary.csv) and write "
     "REPORT_DIR/report.md (and report.html) with reward curves and 80% confidence bands "
     "over seeds (Fig. 6), speed per terrain (Fig. 10), yaw-angle MSE (Table 5), fall rates, "
     "energy, final rewards (Table 3), HTS-SAC - SAC with its 80% interval, and whether each "
-    "method walks on flat (mean speed >= 0.4 m/s, mean fall rate <= 20%) with its time to "
-    "walk, plus CSV tables. Every run is listed. A folder holding "
-    "run folders (a sweep) may be given instead of the runs, or a results store (its "
-    "finished runs under STORE/runs/)."
+    f"method walks on flat (mean speed >= {WALK_SPEED} m/s, mean fall rate <= "
+    f"{MAX_WALKING_FALL_RATE:.0%}) with its time to walk, plus CSV tables. Every run is "
+    "listed. A folder holding run folders (a sweep) may be given instead of the runs, or a "
+    "results store (its finished runs under STORE/runs/)."
 )
 
 
