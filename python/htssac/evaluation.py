@@ -46,6 +46,9 @@ LEG_NAMES = ("FR", "FL", "RR", "RL")
 MIN_TRANSPORT_DISTANCE = 0.1
 """m a run below which no energy per metre (cost of transport) is given."""
 
+EVAL_TERRAINS = "all"
+"""The terrains evaluated unless told otherwise (:func:`parse_terrains`: all four)."""
+
 EVAL_STEPS = 1000
 """Control steps of an evaluation run unless told otherwise: the paper's 10 s at 100 Hz."""
 
@@ -96,7 +99,7 @@ def parse_terrains(spec: str | Sequence[str] | None) -> list[str]:
 
 
 def evaluation_settings(
-    terrains: str | Sequence[str] | None = "all",
+    terrains: str | Sequence[str] | None = EVAL_TERRAINS,
     steps: Any = EVAL_STEPS,
     episodes: Any = EVAL_EPISODES,
     checkpoint: Any = EVAL_CHECKPOINT,
@@ -536,7 +539,7 @@ def default_env_factory(
 def evaluate_policy(
     policy: Callable[[np.ndarray], Any],
     out_dir: str | os.PathLike[str],
-    terrains: Sequence[str] | str | None = "all",
+    terrains: Sequence[str] | str | None = EVAL_TERRAINS,
     steps: int = EVAL_STEPS,
     episodes: int = EVAL_EPISODES,
     gif: bool = False,
@@ -700,7 +703,7 @@ def _summary_markdown(
 
 def evaluate_run(
     run_dir: str | os.PathLike[str],
-    terrains: Sequence[str] | str | None = "all",
+    terrains: Sequence[str] | str | None = EVAL_TERRAINS,
     steps: int = EVAL_STEPS,
     episodes: int = EVAL_EPISODES,
     gif: bool = False,

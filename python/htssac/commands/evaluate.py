@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from htssac.choices import CHECKPOINT_CHOICES
-from htssac.evaluation import EVAL_CHECKPOINT, EVAL_EPISODES, EVAL_STEPS
+from htssac.evaluation import EVAL_CHECKPOINT, EVAL_EPISODES, EVAL_STEPS, EVAL_TERRAINS
 
 HELP = "evaluate a trained run on terrains: speed, falls, yaw MSE, Y deviation, traces, plots"
 DESCRIPTION = (
@@ -20,7 +20,7 @@ DESCRIPTION = (
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("run_dir", help="a trained run folder (config.json, checkpoints/)")
     parser.add_argument(
-        "--terrains", default="all", help="all, or a comma list of flat,slope,stairs,rough"
+        "--terrains", default=EVAL_TERRAINS, help="all, or a comma list of flat,slope,stairs,rough"
     )
     parser.add_argument("--steps", type=int, default=EVAL_STEPS, help="control steps per run")
     parser.add_argument("--episodes", type=int, default=EVAL_EPISODES, help="runs per terrain")
