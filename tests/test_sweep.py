@@ -30,9 +30,9 @@ def test_parse_seeds_and_names():
 def test_plan_runs_validation(tmp_path):
     cfg = _pendulum_config()
     specs = plan_runs("sac,td3", "0,1", "flat", base_config=cfg, total_steps=50)
-    assert [s.name for s in specs] == ["sac-flat-s0", "sac-flat-s1", "td3-flat-s0", "td3-flat-s1"]
+    assert [s.name for s in specs] == ["sac-flat-s0", "td3-flat-s0", "sac-flat-s1", "td3-flat-s1"]
     assert all(s.config.total_steps == 50 for s in specs)
-    assert specs[1].config.seed == 1 and specs[2].config.algo == "td3"
+    assert specs[1].config.algo == "td3" and specs[2].config.seed == 1
     with pytest.raises(ValueError, match="layout"):
         plan_runs("hts-sac", "0", "flat", base_config=cfg)
     with pytest.raises(ValueError, match="unknown algorithm"):

@@ -101,8 +101,9 @@ def plan_runs(
     cpus_per_run: float | None = None,
     tag: str = "",
 ) -> list[RunSpec]:
-    """The runs of algos × seeds × terrains over ``base_config`` (a TrainConfig);
-    ``tag`` names a variant (its runs are ``<algo>-<terrain>-s<seed>-<tag>``)."""
+    """The runs of algos × seeds × terrains over ``base_config`` (a TrainConfig), seed by
+    seed (every algorithm and terrain of seed 0, then of seed 1, ...); ``tag`` names a
+    variant (its runs are ``<algo>-<terrain>-s<seed>-<tag>``)."""
     tag = check_tag(tag)
     algo_list = _split(algos)
     seed_list = parse_seeds(seeds)
@@ -131,9 +132,11 @@ def plan_runs(
     if layout is not None and not Path(layout).is_file():
         raise FileNotFoundError(f"layout file not found: {layout}")
     specs = []
-    for algo in algo_list:
-        for terrain in terrain_list:
-            for seed in seed_list:
+    # Seed-major order: a campaign trained a few runs at a time (max_runs) has every
+    # method on the same seeds before it adds seeds, so its comparisons grow evenly.
+    for seed in seed_list:
+        for algo in algo_list:
+            for terrain in terrain_list:
                 over: dict[str, Any] = dict(overrides or {})
                 over.update(algo=algo, terrain=terrain, seed=seed)
                 if total_steps is not None:
