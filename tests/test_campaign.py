@@ -104,6 +104,9 @@ def test_a_campaign_file_plans_its_groups(tmp_path):
         ),
         ("eval_terrains = 5\n[[group]]\nalgos = 'sac'\n", "eval_terrains: terrains must be"),
         ("eval_terrains = 'moon'\n[[group]]\nalgos = 'sac'\n", "eval_terrains: unknown terrain"),
+        ("eval_steps = 500\n[[group]]\nalgos = 'sac'\n", "eval_steps set without eval_terrains"),
+        ("[[group]]\nalgos = 'sac'\nseeds = 0.5\n", "group 1: expected a comma-separated"),
+        ("[[group]]\nalgos = 'sac'\nterrains = { a = 1 }\n", "group 1: expected a comma"),
     ],
 )
 def test_a_bad_campaign_file_is_refused_with_its_name(tmp_path, text, match):

@@ -155,6 +155,17 @@ def test_compare_paths_skip_files_of_a_sweep_glob(tmp_path) -> None:
         expand_run_dirs([str(tmp_path / "missing")])
 
 
+@pytest.mark.parametrize(
+    "df, quantile",  # Student's t table, one-sided 0.90
+    [(1, 3.078), (2, 1.886), (5, 1.476), (11, 1.363), (13, 1.350), (25, 1.316), (40, 1.303)],
+)
+def test_t90_matches_the_t_table_between_its_usual_rows(df, quantile):
+    from htssac.report import t90
+
+    assert t90(df) == pytest.approx(quantile, abs=1e-3)
+    assert math.isnan(t90(0))
+
+
 def test_difference_ci80_is_welchs_interval():
     from htssac.report import difference_ci80, t90
 

@@ -22,6 +22,9 @@ def test_parse_seeds_and_names():
     assert parse_seeds("0,2") == [0, 2]
     assert parse_seeds("1-3") == [1, 2, 3]
     assert parse_seeds([4]) == [4]
+    assert parse_seeds(3) == [3]  # a campaign file's seeds = 3
+    with pytest.raises(ValueError, match="comma-separated"):
+        parse_seeds(2.5)
     with pytest.raises(ValueError):
         parse_seeds("x")
     assert run_name("sac", "flat", 2) == "sac-flat-s2"
@@ -80,6 +83,12 @@ def test_sweep_failure_and_resume(tmp_path):
     status1 = json.loads((out / "sac-flat-s1" / "status.json").read_text())
     assert status1["state"] == "finished" and status1["step"] == 120
     assert not (out / "sac-flat-s1" / "error.txt").exists()
+
+    # a finished run in the folder trained with other settings is refused by name, not
+    # reported (or stored) as this sweep's
+    longer = plan_runs("sac", "0", "flat", base_config=_pendulum_config(), total_steps=240)
+    with pytest.raises(ValueError, match=r"sac-flat-s0 was trained with other .*total_steps"):
+        run_sweep(out, longer, num_cpus=2, train_fn=flaky_train, log=None)
 
     # compare reads the sweep folder
     from htssac import cli

@@ -119,6 +119,12 @@ def load_campaign(path: str | os.PathLike[str], cpus_per_run: float | None = Non
     if twice:
         raise ValueError(f"{path}: two groups plan the same run(s) {twice}; give one a tag")
     evaluate = None
+    unused = sorted(k for k in data if k.startswith("eval_") and k != "eval_terrains")
+    if unused and "eval_terrains" not in data:
+        raise ValueError(
+            f"{path}: {', '.join(unused)} set without eval_terrains, so nothing would be "
+            'evaluated; add e.g. eval_terrains = "all"'
+        )
     if "eval_terrains" in data:
         from .evaluation import evaluation_settings
 

@@ -278,20 +278,14 @@ def _evaluated(eval_meta: Mapping[str, Any]) -> str:
 # statistics
 # --------------------------------------------------------------------------------------
 
-# two-sided 80% Student-t quantiles t_{0.90, df}
-_T90 = {1: 3.078, 2: 1.886, 3: 1.638, 4: 1.533, 5: 1.476, 6: 1.440, 7: 1.415, 8: 1.397}
-_T90.update({9: 1.383, 10: 1.372, 12: 1.356, 15: 1.341, 20: 1.325, 30: 1.310})
 
-
-def t90(df: int) -> float:
+def t90(df: float) -> float:
     """Quantile 0.90 of Student's t with ``df`` degrees of freedom (80% two-sided)."""
-    if df <= 0:
+    if not df > 0:
         return float("nan")
-    keys = sorted(_T90)
-    for k in keys:
-        if df <= k:
-            return _T90[k]
-    return 1.2816
+    from scipy.stats import t
+
+    return float(t.ppf(0.90, df))
 
 
 def mean_ci80(values: np.ndarray, axis: int = 0) -> tuple[np.ndarray, np.ndarray]:

@@ -96,24 +96,9 @@ class ResultsStore:
         self, name: str, config: Any, evaluate: Mapping[str, Any] | None = None
     ) -> None:
         """Refuse a done run trained with other settings than ``config`` (a TrainConfig)
-        or evaluated otherwise than ``evaluate`` (keyword arguments of
-        :func:`htssac.evaluation.evaluation_settings`; ``None``: not compared)."""
+        or evaluated otherwise than ``evaluate`` (see :func:`settings_differ`)."""
         path = self.run_path(name)
-        try:
-            stored = json.loads((path / CONFIG_FILE).read_text())
-        except (OSError, ValueError) as exc:
-            raise ValueError(f"stored run {path} has no readable {CONFIG_FILE}: {exc}") from None
-        wanted = config.to_dict()
-        differ = sorted(
-            key
-            for key in set(stored) | set(wanted)
-            if key not in MACHINE_SETTINGS
-            and _canonical(stored.get(key)) != _canonical(wanted.get(key))
-        )
-        if getattr(config, "layout", None) and not _same_layout(path / LAYOUT_FILE, config.layout):
-            differ.append("layout (content)")
-        if evaluate:
-            differ += _evaluation_differs(path / EVAL_DIR / EVAL_FILE, evaluate)
+        differ = settings_differ(path, config, evaluate)
         if differ:
             raise ValueError(
                 f"stored run {path} was trained with other settings ({', '.join(differ)}) "
@@ -156,6 +141,32 @@ class ResultsStore:
             for p in sorted(self.runs_dir.iterdir())
             if p.is_dir() and not p.name.startswith(".") and self.state(p.name) == "done"
         ]
+
+
+def settings_differ(
+    run_dir: str | os.PathLike[str], config: Any, evaluate: Mapping[str, Any] | None = None
+) -> list[str]:
+    """The settings in which the finished run in ``run_dir`` differs from ``config`` (a
+    TrainConfig; machine settings aside, the layout by content) and, when ``evaluate`` is
+    given (keyword arguments of :func:`htssac.evaluation.evaluation_settings`), from that
+    evaluation.  Empty: the run is the one asked for."""
+    path = Path(run_dir)
+    try:
+        stored = json.loads((path / CONFIG_FILE).read_text())
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"run {path} has no readable {CONFIG_FILE}: {exc}") from None
+    wanted = config.to_dict()
+    differ = sorted(
+        key
+        for key in set(stored) | set(wanted)
+        if key not in MACHINE_SETTINGS
+        and _canonical(stored.get(key)) != _canonical(wanted.get(key))
+    )
+    if getattr(config, "layout", None) and not _same_layout(path / LAYOUT_FILE, config.layout):
+        differ.append("layout (content)")
+    if evaluate:
+        differ += _evaluation_differs(path / EVAL_DIR / EVAL_FILE, evaluate)
+    return differ
 
 
 def _evaluation_differs(eval_file: Path, evaluate: Mapping[str, Any]) -> list[str]:

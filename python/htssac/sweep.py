@@ -32,7 +32,7 @@ from typing import Any
 
 from .fileio import atomic_write_json, atomic_write_text
 from .report import markdown_table
-from .store import ResultsStore
+from .store import ResultsStore, settings_differ
 from .training.run_folder import EVAL_DIR, RUN_SPEC_FILE, STATUS_FILE, read_state, read_status
 
 
@@ -66,13 +66,21 @@ def check_tag(tag: str) -> str:
     return tag
 
 
-def _split(value: str | Sequence[Any]) -> list[str]:
-    items = value.split(",") if isinstance(value, str) else [str(v) for v in value]
+def _split(value: str | int | Sequence[Any]) -> list[str]:
+    """``"a,b"``, a list, or one int (a campaign file's ``seeds = 3``) as a list of names."""
+    if isinstance(value, str):
+        items = value.split(",")
+    elif isinstance(value, int) and not isinstance(value, bool):
+        items = [str(value)]
+    elif isinstance(value, (list, tuple)):
+        items = [str(v) for v in value]
+    else:
+        raise ValueError(f"expected a comma-separated string or a list, got {value!r}")
     return [v.strip() for v in items if v.strip()]
 
 
-def parse_seeds(value: str | Sequence[Any]) -> list[int]:
-    """``"0,1,2"``, ``"0-4"`` (inclusive range) or a list of ints."""
+def parse_seeds(value: str | int | Sequence[Any]) -> list[int]:
+    """``"0,1,2"``, ``"0-4"`` (inclusive range), one int or a list of ints."""
     out: list[int] = []
     for item in _split(value):
         try:
@@ -302,6 +310,13 @@ def run_sweep(
         if spec.name in results:
             continue
         if finished_in(out / spec.name):
+            differ = settings_differ(out / spec.name, spec.config, evaluate)
+            if differ:  # never report (or store) a run of another budget under this name
+                raise ValueError(
+                    f"run {out / spec.name} was trained with other settings "
+                    f"({', '.join(differ)}) than this sweep asks; use another --out or "
+                    "remove that run"
+                )
             keep(spec)
             results[spec.name] = {"outcome": "skipped", "wall_time_s": 0.0}
         else:
