@@ -123,7 +123,9 @@ def test_the_sweep_command_takes_a_campaign_a_run_at_a_time(tmp_path, capsys):
     text = TWO_GROUPS.replace('seeds = "0-1"', 'seeds = "0"').replace("{ a = 1 }", "{ g = 9.0 }")
     text = text.replace(", env_options = { b = 2 }", "")
     # Pendulum has no terrains to be evaluated on: its runs are stored unevaluated
-    store = _campaign(tmp_path, text.replace('eval_terrains = "flat"', ""))
+    unevaluated = 'eval_terrains = "flat"\neval_episodes = 2\neval_steps = 10\n'
+    assert unevaluated in text
+    store = _campaign(tmp_path, text.replace(unevaluated, ""))
     work = tmp_path / "work"
     args = ["sweep", "--campaign", str(store), "--out", str(work), "--num-cpus", "1"]
     assert cli.main([*args, "--algos", "sac"]) == 2

@@ -151,9 +151,16 @@ def test_sweep_evaluates_laikago_runs(tmp_path):
         assert [r["terrain"] for r in csv.DictReader(fh)] == ["flat", "rough"]
     # finished and evaluated: a restart starts no task
     again = run_sweep(
-        out, specs, num_cpus=2, evaluate={"terrains": ["flat"], "steps": 10}, log=None
+        out, specs, num_cpus=2, evaluate={"terrains": ["flat", "rough"], "steps": 10}, log=None
     )
     assert again["counts"] == {"skipped": 1} and not ray.is_initialized()
+    # another evaluation asked of the same training: evaluated again, not trained again
+    flat_only = run_sweep(
+        out, specs, num_cpus=2, evaluate={"terrains": ["flat"], "steps": 10}, log=None
+    )
+    assert flat_only["counts"] == {"skipped": 1}
+    with (out / "sac-flat-s0" / "eval" / "summary.csv").open() as fh:
+        assert [r["terrain"] for r in csv.DictReader(fh)] == ["flat"]
 
 
 def test_sweep_without_ray_says_how_to_install_it(tmp_path, capsys, monkeypatch):

@@ -165,13 +165,14 @@ def settings_differ(
     if getattr(config, "layout", None) and not _same_layout(path / LAYOUT_FILE, config.layout):
         differ.append("layout (content)")
     if evaluate:
-        differ += _evaluation_differs(path / EVAL_DIR / EVAL_FILE, evaluate)
+        differ += evaluation_differs(path, evaluate)
     return differ
 
 
-def _evaluation_differs(eval_file: Path, evaluate: Mapping[str, Any]) -> list[str]:
-    """The evaluation settings in which the stored ``eval.json`` differs from ``evaluate``
-    (a file from before the checkpoint was recorded evaluated the latest one)."""
+def evaluation_differs(run_dir: str | os.PathLike[str], evaluate: Mapping[str, Any]) -> list[str]:
+    """The evaluation settings in which the run's ``eval/eval.json`` differs from
+    ``evaluate`` (a file from before the checkpoint was recorded evaluated the latest one)."""
+    eval_file = Path(run_dir) / EVAL_DIR / EVAL_FILE
     try:
         done = json.loads(eval_file.read_text())
     except (OSError, ValueError):

@@ -23,6 +23,7 @@ False)``); ``address`` joins an existing cluster instead (``"auto"`` or
 from __future__ import annotations
 
 import os
+import shutil
 import time
 import traceback
 from collections.abc import Callable, Mapping, Sequence
@@ -32,7 +33,7 @@ from typing import Any
 
 from .fileio import atomic_write_json, atomic_write_text
 from .report import markdown_table
-from .store import ResultsStore, settings_differ
+from .store import ResultsStore, evaluation_differs, settings_differ
 from .training.run_folder import EVAL_DIR, RUN_SPEC_FILE, STATUS_FILE, read_state, read_status
 
 
@@ -309,14 +310,18 @@ def run_sweep(
     for spec in specs:
         if spec.name in results:
             continue
-        if finished_in(out / spec.name):
-            differ = settings_differ(out / spec.name, spec.config, evaluate)
+        run = out / spec.name
+        if read_state(run) == "finished":
+            differ = settings_differ(run, spec.config)
             if differ:  # never report (or store) a run of another budget under this name
                 raise ValueError(
-                    f"run {out / spec.name} was trained with other settings "
-                    f"({', '.join(differ)}) than this sweep asks; use another --out or "
-                    "remove that run"
+                    f"run {run} was trained with other settings ({', '.join(differ)}) "
+                    "than this sweep asks; use another --out or remove that run"
                 )
+            if finished_in(run) and evaluate and evaluation_differs(run, evaluate):
+                say(f"  {spec.name}: evaluated otherwise than this sweep asks; evaluated again")
+                shutil.rmtree(run / EVAL_DIR)  # the training is kept (execute_run skips it)
+        if finished_in(run):
             keep(spec)
             results[spec.name] = {"outcome": "skipped", "wall_time_s": 0.0}
         else:
