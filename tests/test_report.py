@@ -57,7 +57,7 @@ def test_mean_ci80():
     vals = np.array([[1.0, 2.0], [3.0, 2.0], [5.0, 2.0]])
     mean, half = mean_ci80(vals)
     assert mean.tolist() == [3.0, 2.0]
-    assert half[0] == pytest.approx(1.886 * 2.0 / math.sqrt(3))
+    assert half[0] == pytest.approx(1.8856 * 2.0 / math.sqrt(3), rel=1e-4)  # t_{0.9, 2}
     assert half[1] == 0.0
     assert mean_ci80(np.array([[4.0]]))[1].tolist() == [0.0]
 

@@ -36,7 +36,7 @@ import numpy as np
 from .checks import positive_int
 from .choices import CHECKPOINT_CHOICES
 from .fileio import atomic_write_bytes, atomic_write_csv, atomic_write_json, atomic_write_text
-from .report import atomic_savefig, markdown_table, pyplot, tidy_markdown
+from .outputs import atomic_savefig, markdown_table, pyplot, tidy_markdown
 from .training.run_folder import EVAL_DIR, EVAL_FILE
 
 TERRAINS: tuple[str, ...] = ("flat", "slope", "stairs", "rough")

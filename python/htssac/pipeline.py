@@ -30,7 +30,8 @@ from typing import Any
 
 from .checks import positive_int
 from .fileio import atomic_write_json, atomic_write_text
-from .report import compare_runs, markdown_table
+from .outputs import markdown_table
+from .report import compare_runs
 from .training.run_folder import (
     CONFIG_FILE,
     LAYOUT_FILE,

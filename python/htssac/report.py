@@ -1,11 +1,6 @@
-"""Result files and cross-run reports.
+"""Cross-run reports.
 
-Two parts:
-
-* Atomic writers used by every stage (selection, evaluation, pipeline, sweep): a result
-  file is written to a temporary sibling and moved into place with :func:`os.replace`, so
-  a killed run never leaves half a file behind.
-* :func:`compare_runs`: reads run folders (``config.json``, ``metrics.csv``,
+:func:`compare_runs` reads run folders (``config.json``, ``metrics.csv``,
   ``status.json``, ``eval/summary.csv``) and writes one Markdown report (plus a small
   HTML twin) with the paper's cross-method views: reward curves with 80% confidence bands
   (Fig. 6), final rewards (Table 3), speed per terrain (Fig. 10), HTS-SAC − SAC with its
@@ -17,11 +12,9 @@ from __future__ import annotations
 
 import csv
 import html
-import io
 import json
 import math
 import os
-import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,7 +23,8 @@ from typing import Any
 import numpy as np
 
 from .checks import integer
-from .fileio import atomic_write_bytes, atomic_write_csv, atomic_write_json, atomic_write_text
+from .fileio import atomic_write_csv, atomic_write_json, atomic_write_text
+from .outputs import atomic_savefig, markdown_table, pyplot, tidy_markdown
 from .training.run_folder import (
     CONFIG_FILE,
     EVAL_DIR,
@@ -40,49 +34,6 @@ from .training.run_folder import (
     STATUS_FILE,
     evaluated_checkpoint,
 )
-
-# --------------------------------------------------------------------------------------
-# atomic writers
-# --------------------------------------------------------------------------------------
-
-
-def atomic_savefig(fig: Any, path: str | os.PathLike[str], dpi: int = 110) -> Path:
-    """Save a matplotlib figure as PNG atomically and close it."""
-    import matplotlib.pyplot as plt
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
-    plt.close(fig)
-    return atomic_write_bytes(path, buf.getvalue())
-
-
-def pyplot() -> Any:
-    """``matplotlib.pyplot`` with the non-interactive Agg backend selected."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def markdown_table(
-    rows: Sequence[Mapping[str, Any]], columns: Sequence[str], headers: Sequence[str] | None = None
-) -> str:
-    """A GitHub-flavoured Markdown table (floats with 4 significant digits)."""
-    headers = list(headers or columns)
-    lines = ["| " + " | ".join(headers) + " |", "|" + "|".join("---" for _ in headers) + "|"]
-    for row in rows:
-        cells = []
-        for c in columns:
-            v = row.get(c)
-            if isinstance(v, (float, np.floating)):
-                v = "–" if not math.isfinite(float(v)) else f"{float(v):.4g}"
-            elif v is None:
-                v = "–"
-            cells.append(str(v).replace("|", "\\|"))
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
 
 
 def read_csv(path: str | os.PathLike[str]) -> list[dict[str, str]]:
@@ -739,26 +690,6 @@ def _walking_table(rows: Sequence[Mapping[str, Any]]) -> str:
         for row in rows
     ]
     return markdown_table(shown_rows, list(shown_rows[0]))
-
-
-def tidy_markdown(text: str) -> str:
-    """Blank lines around headings, tables and images (for every Markdown renderer)."""
-    out: list[str] = []
-    lines = text.splitlines()
-    for line in lines:
-        prev = out[-1] if out else ""
-        is_table = line.startswith("|")
-        block = (
-            line.startswith("#") or line.startswith("![") or (is_table and not prev.startswith("|"))
-        )
-        if (
-            out
-            and prev.strip()
-            and (block or (prev.startswith("#")) or (prev.startswith("|") and not is_table))
-        ):
-            out.append("")
-        out.append(line)
-    return re.sub(r"\n{3,}", "\n\n", "\n".join(out)).rstrip() + "\n"
 
 
 def _markdown_to_html(md: str, title: str) -> str:

@@ -42,7 +42,7 @@ from .knnmi import decide as decide
 from .knnmi import load_replay as load_replay
 from .knnmi import threshold_values
 from .layout import HistoryLayout
-from .report import atomic_savefig, markdown_table, pyplot, tidy_markdown
+from .outputs import atomic_savefig, markdown_table, pyplot, tidy_markdown
 from .training.run_folder import is_run_folder
 
 

@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from .fileio import atomic_write_json, atomic_write_text
-from .report import markdown_table
+from .outputs import markdown_table
 from .store import ResultsStore, evaluation_differs, settings_differ
 from .training.run_folder import EVAL_DIR, RUN_SPEC_FILE, STATUS_FILE, read_state, read_status
 
