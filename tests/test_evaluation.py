@@ -207,3 +207,23 @@ def test_evaluate_with_fake_env(tmp_path):
     assert row["speed_mean"] == pytest.approx(0.30 / (100 * 0.02))
     # 1 J a step over 30 steps and 0.30 m: the cost of transport, J per metre
     assert row["energy"] == pytest.approx(30.0) and row["energy_per_m"] == pytest.approx(100.0)
+
+
+def test_a_trace_file_reads_back_and_a_damaged_one_is_named(tmp_path):
+    xs = np.linspace(0.0, 2.0, 51)
+    trace = _trace(xs, 0.1 * xs, 0.01 * xs, steps=100, fell=True)
+    trace.contacts[::2, 1] = True
+    path = tmp_path / "trace_ep0.npz"
+    path.write_bytes(trace.to_npz_bytes())
+    back = Trace.read_npz(path, "flat", 0)
+    assert back.metrics() == trace.metrics()
+    assert back.contacts.dtype == bool and back.contacts[::2, 1].all() and back.fell
+
+    arrays = dict(np.load(path))
+    del arrays["rpy"]
+    np.savez(tmp_path / "partial.npz", **arrays)
+    with pytest.raises(ValueError, match=r"partial\.npz is not a trace: it lacks rpy"):
+        Trace.read_npz(tmp_path / "partial.npz", "flat", 0)
+    (tmp_path / "junk.npz").write_text("not a zip")
+    with pytest.raises(ValueError, match=r"junk\.npz is not a readable trace"):
+        Trace.read_npz(tmp_path / "junk.npz", "flat", 0)

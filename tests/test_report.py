@@ -9,7 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from htssac.fileio import atomic_write_csv, atomic_write_json
+from htssac.evaluation import Trace
+from htssac.fileio import atomic_write_bytes, atomic_write_csv, atomic_write_json
 from htssac.report import algo_label, compare_runs, mean_ci80, read_run
 
 TERRAINS = ("flat", "slope", "stairs", "rough")
@@ -271,3 +272,43 @@ def test_walking_verdict_at_exactly_the_fall_limit_and_untimed_runs(tmp_path):
     assert row["walks"] is True and row["flat_n"] == 6
     assert row["timed_runs"] == 3 and row["runs_walked_in_training"] == 3
     assert row["walk_step_median"] == 200
+
+
+def _store_trace(run, terrain, fell):
+    """Episode 0 of ``run`` on ``terrain``: 200 steps forward, a trot-like contact pattern."""
+    n = 201
+    pos = np.zeros((n, 3))
+    pos[:, 0] = np.linspace(0.0, 1.0, n)
+    pos[:, 1] = 0.05 * np.sin(np.linspace(0.0, 6.0, n))
+    rpy = np.zeros((n, 3))
+    rpy[:, 2] = 0.1 * np.sin(np.linspace(0.0, 3.0, n))
+    contacts = np.zeros((n, 4), bool)
+    contacts[(np.arange(n) // 10) % 2 == 0] = [True, False, False, True]
+    z = np.zeros((n, 12))
+    trace = Trace(terrain, 0, 200, 0.01, pos, np.zeros((n, 3)), rpy, contacts, z, z, z,
+                  np.zeros(n), np.zeros(n), fell)  # fmt: skip
+    atomic_write_bytes(run / "eval" / terrain / "trace_ep0.npz", trace.to_npz_bytes())
+
+
+def test_report_draws_paths_and_gait_from_stored_traces(tmp_path):
+    runs = [fake_run(tmp_path, "hts-sac", s, 900, 0.4) for s in range(2)]
+    runs.append(fake_run(tmp_path, "sac", 0, 880, 0.3))
+    for run in runs[:2]:
+        _store_trace(run, "flat", fell=False)
+        _store_trace(run, "slope", fell=True)
+    out = tmp_path / "report"
+    compare_runs(runs, out)
+    md = (out / "report.md").read_text()
+    for name in ("stability_per_terrain.png", "trajectories.png", "gait_flat.png"):
+        assert (out / name).stat().st_size > 0, name
+        assert f"]({name})" in md, name
+    assert "(Figs. 11–13)" in md and "(Fig. 14)" in md
+
+    bare = tmp_path / "bare"  # no run has a trace: no path or gait figure is claimed
+    compare_runs([fake_run(bare, "sac", 1, 880, 0.3)], bare / "report")
+    md = (bare / "report" / "report.md").read_text()
+    assert "stability_per_terrain.png" in md
+    assert "trajectories.png" not in md and "gait_flat.png" not in md
+    assert not any(
+        (bare / "report" / name).exists() for name in ("trajectories.png", "gait_flat.png")
+    )

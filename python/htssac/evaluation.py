@@ -37,7 +37,7 @@ from .checks import positive_int
 from .choices import CHECKPOINT_CHOICES
 from .fileio import atomic_write_bytes, atomic_write_csv, atomic_write_json, atomic_write_text
 from .outputs import atomic_savefig, markdown_table, pyplot, tidy_markdown
-from .training.run_folder import EVAL_DIR, EVAL_FILE
+from .training.run_folder import EVAL_DIR, EVAL_FILE, trace_file
 
 TERRAINS: tuple[str, ...] = ("flat", "slope", "stairs", "rough")
 ENV_ID = "htssac/Laikago-v0"
@@ -137,6 +137,13 @@ def evaluation_settings(
 # one rollout
 # --------------------------------------------------------------------------------------
 
+_TRACE_PER_STEP = (
+    "position", "velocity", "rpy", "contacts", "joint_angles", "joint_velocities",
+    "joint_torques", "energy", "reward",
+)  # fmt: skip
+_TRACE_SCALARS = ("fell", "dt", "steps")
+"""What a trace file holds (:meth:`Trace.to_npz_bytes`, :meth:`Trace.read_npz`)."""
+
 
 @dataclass
 class Trace:
@@ -204,20 +211,34 @@ class Trace:
         buf = io.BytesIO()
         np.savez_compressed(
             buf,
-            position=self.position,
-            velocity=self.velocity,
-            rpy=self.rpy,
-            contacts=self.contacts,
-            joint_angles=self.joint_angles,
-            joint_velocities=self.joint_velocities,
-            joint_torques=self.joint_torques,
-            energy=self.energy,
-            reward=self.reward,
+            **{name: getattr(self, name) for name in _TRACE_PER_STEP},
             fell=np.bool_(self.fell),
             dt=np.float64(self.dt),
             steps=np.int64(self.steps),
         )
         return buf.getvalue()
+
+    @classmethod
+    def read_npz(cls, path: str | os.PathLike[str], terrain: str, episode: int) -> Trace:
+        """The trace :meth:`to_npz_bytes` wrote to ``path``; a ValueError names a file
+        that is not one (missing arrays, unreadable)."""
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as npz:
+                arrays = {name: npz[name] for name in npz.files}
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"{path} is not a readable trace ({exc})") from None
+        missing = [name for name in (*_TRACE_PER_STEP, *_TRACE_SCALARS) if name not in arrays]
+        if missing:
+            raise ValueError(f"{path} is not a trace: it lacks {', '.join(missing)}")
+        return cls(
+            terrain=terrain,
+            episode=int(episode),
+            steps=int(arrays["steps"]),
+            dt=float(arrays["dt"]),
+            fell=bool(arrays["fell"]),
+            **{name: arrays[name] for name in _TRACE_PER_STEP},
+        )
 
 
 def env_dt(env: Any) -> float:
@@ -577,7 +598,7 @@ def evaluate_policy(
                 )
             finally:
                 env.close()
-            atomic_write_bytes(tdir / f"trace_ep{ep}.npz", trace.to_npz_bytes())
+            atomic_write_bytes(tdir / trace_file(ep), trace.to_npz_bytes())
             row = trace.metrics()
             rows.append(row)
             if ep == 0:

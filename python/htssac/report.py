@@ -4,8 +4,10 @@
   ``status.json``, ``eval/summary.csv``) and writes one Markdown report (plus a small
   HTML twin) with the paper's cross-method views: reward curves with 80% confidence bands
   (Fig. 6), final rewards (Table 3), speed per terrain (Fig. 10), HTS-SAC − SAC with its
-  80% interval, fall rate, yaw-angle MSE and Y deviation (Table 5), energy and energy per
-  metre (Figs. 17–19), and whether each method walks on flat, with its time to walk.
+  80% interval, fall rate, yaw-angle MSE and Y deviation (Table 5, also as bars), paths
+  and heading of each run's evaluation episode 0 (Figs. 11–13) and its foot contacts on
+  flat (Fig. 14) from the stored traces, energy and energy per metre (Figs. 17–19), and
+  whether each method walks on flat, with its time to walk.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from .training.run_folder import (
     RUN_SPEC_FILE,
     STATUS_FILE,
     evaluated_checkpoint,
+    trace_file,
 )
 
 
@@ -354,27 +357,156 @@ def _terrains(runs: Sequence[RunInfo]) -> list[str]:
     return [t for t in order if t in seen] + sorted(seen - set(order))
 
 
-def _plot_speed(groups: Mapping[str, list[RunInfo]], terrains: Sequence[str], path: Path) -> None:
-    plt = pyplot()
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+def _bars_per_terrain(
+    ax: Any, groups: Mapping[str, list[RunInfo]], terrains: Sequence[str], column: str
+) -> None:
+    """One bar per method and terrain: the mean over seeds of an evaluation ``column``,
+    with the sample std over seeds as its error bar."""
     width = 0.8 / max(len(groups), 1)
     x = np.arange(len(terrains))
     for i, (label, runs) in enumerate(groups.items()):
         means, errs = [], []
         for terrain in terrains:
-            m, s, n = mean_std(run.eval_value(terrain, "speed_mean") for run in runs)
+            m, s, n = mean_std(run.eval_value(terrain, column) for run in runs)
             means.append(m if n else 0.0)
             errs.append(s if n > 1 else 0.0)
         ax.bar(
             x + (i - (len(groups) - 1) / 2) * width, means, width, yerr=errs, capsize=3, label=label
         )
     ax.set_xticks(x, terrains)
-    ax.set_ylabel("average forward speed (m/s)")
-    ax.set_title("Speed per terrain (forward distance / full run duration)")
     ax.axhline(0.0, color="black", lw=0.6)
     ax.grid(axis="y", alpha=0.3)
+
+
+def _plot_speed(groups: Mapping[str, list[RunInfo]], terrains: Sequence[str], path: Path) -> None:
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    _bars_per_terrain(ax, groups, terrains, "speed_mean")
+    ax.set_ylabel("average forward speed (m/s)")
+    ax.set_title("Speed per terrain (forward distance / full run duration)")
     ax.legend()
     atomic_savefig(fig, path)
+
+
+STABILITY_PANELS = (
+    ("fall_rate", "fall rate"),
+    ("yaw_mse", "yaw-angle MSE (rad²)"),
+    ("y_dev", "mean lateral deviation |y| (m)"),
+    ("y_var", "variance of y (m²)"),
+)
+
+
+def _plot_stability(
+    groups: Mapping[str, list[RunInfo]], terrains: Sequence[str], path: Path
+) -> None:
+    """Fall rate, yaw MSE, Y deviation and Y variance per terrain (Table 5 as bars)."""
+    plt = pyplot()
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7))
+    for ax, (column, title) in zip(axes.flat, STABILITY_PANELS, strict=True):
+        _bars_per_terrain(ax, groups, terrains, column)
+        ax.set_title(title)
+    axes.flat[0].set_ylim(0.0, 1.05)
+    axes.flat[0].legend(fontsize=8)
+    fig.suptitle("Fall rate and heading/lateral errors per terrain, mean ± std over seeds")
+    atomic_savefig(fig, path)
+
+
+def _first_traces(runs: Sequence[RunInfo], terrain: str) -> list[tuple[RunInfo, Any]]:
+    """(run, trace) of each run's evaluation episode 0 on ``terrain``, where stored."""
+    from .evaluation import Trace
+
+    found = []
+    for run in runs:
+        file = run.path / EVAL_DIR / terrain / trace_file(0)
+        if file.is_file():
+            found.append((run, Trace.read_npz(file, terrain, 0)))
+    return found
+
+
+def _plot_trajectories(
+    groups: Mapping[str, list[RunInfo]], terrains: Sequence[str], path: Path
+) -> bool:
+    """Per terrain the X-Y path and the yaw angle of each run's evaluation episode 0
+    (Figs. 11-13); an x marks a fall.  Nothing is drawn (False) when no run has a
+    stored trace."""
+    traces = {
+        terrain: {label: _first_traces(runs, terrain) for label, runs in groups.items()}
+        for terrain in terrains
+    }
+    if not any(found for per_method in traces.values() for found in per_method.values()):
+        return False
+    plt = pyplot()
+    fig, axes = plt.subplots(
+        len(terrains), 2, figsize=(12, 3.2 * len(terrains)), squeeze=False, layout="constrained"
+    )
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for row, terrain in zip(axes, terrains, strict=True):
+        for i, (label, found) in enumerate(traces[terrain].items()):
+            color = colors[i % len(colors)]
+            for j, (_, trace) in enumerate(found):
+                pos = trace.position - trace.position[0]
+                yaw = np.degrees(np.unwrap(trace.rpy[:, 2]) - trace.rpy[0, 2])
+                t = np.arange(pos.shape[0]) * trace.dt
+                name = label if j == 0 else None
+                row[0].plot(pos[:, 0], pos[:, 1], color=color, lw=0.9, alpha=0.8, label=name)
+                row[1].plot(t, yaw, color=color, lw=0.9, alpha=0.8, label=name)
+                if trace.fell:
+                    row[0].plot(pos[-1, 0], pos[-1, 1], "x", color=color, ms=7)
+                    row[1].plot(t[-1], yaw[-1], "x", color=color, ms=7)
+        row[0].set_title(f"{terrain}: path (x marks a fall)")
+        row[0].set_xlabel("x (m)")
+        row[0].set_ylabel("y (m)")
+        row[1].set_title(f"{terrain}: yaw − yaw at reset")
+        row[1].set_xlabel("time (s)")
+        row[1].set_ylabel("yaw (deg)")
+        for ax in row:
+            ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle("Evaluation episode 0 of every run")
+    atomic_savefig(fig, path)
+    return True
+
+
+GAIT_SECONDS = 3.0
+"""The stretch of flat-ground episode 0 a gait diagram shows, from its start."""
+
+
+def _plot_gait(groups: Mapping[str, list[RunInfo]], path: Path) -> bool:
+    """Foot contacts on flat (Fig. 14): for each method its first run's evaluation
+    episode 0, the first :data:`GAIT_SECONDS`, with each foot's stance fraction over the
+    whole episode.  False when no run has a stored flat trace."""
+    from .evaluation import LEG_NAMES
+
+    shown = [
+        (label, found[0])
+        for label, runs in groups.items()
+        if (found := _first_traces(runs, "flat"))
+    ]
+    if not shown:
+        return False
+    plt = pyplot()
+    fig, axes = plt.subplots(
+        len(shown), 1, figsize=(10, 1.7 * len(shown) + 0.6), squeeze=False, layout="constrained"
+    )
+    for ax, (label, (run, trace)) in zip(axes[:, 0], shown, strict=True):
+        contacts = np.asarray(trace.contacts, dtype=bool)
+        n = min(contacts.shape[0], int(round(GAIT_SECONDS / trace.dt)) + 1)
+        t = np.arange(n) * trace.dt
+        duty = contacts[1:].mean(axis=0) if contacts.shape[0] > 1 else np.zeros(4)
+        for leg in range(contacts.shape[1]):
+            ax.fill_between(
+                t, leg - 0.4, leg + 0.4, where=contacts[:n, leg], step="post", color="black"
+            )
+        ax.set_yticks(
+            range(contacts.shape[1]),
+            [f"{name} {d:.0%}" for name, d in zip(LEG_NAMES, duty, strict=False)],
+        )
+        ax.set_ylim(-0.6, contacts.shape[1] - 0.4)
+        ax.set_xlim(0.0, t[-1] if n > 1 else 1.0)
+        ax.set_title(f"{label} ({run.name}): stance in black; stance fraction per foot", fontsize=9)
+    axes[-1, 0].set_xlabel("time (s)")
+    atomic_savefig(fig, path)
+    return True
 
 
 def compare_runs(
@@ -520,8 +652,12 @@ def compare_runs(
 
     # ---- plots
     curves_drawn = _plot_reward_curves(groups, out / "reward_curves.png")
+    trajectories_drawn = gait_drawn = False
     if terrains:
         _plot_speed(groups, terrains, out / "speed_per_terrain.png")
+        _plot_stability(groups, terrains, out / "stability_per_terrain.png")
+        trajectories_drawn = _plot_trajectories(groups, terrains, out / "trajectories.png")
+        gait_drawn = _plot_gait(groups, out / "gait_flat.png")
 
     # ---- Markdown
     from .evaluation import EVAL_STEPS
@@ -601,6 +737,7 @@ def compare_runs(
                 "interval that holds 0 does not tell the methods apart.\n"
             )
         md.append("\n## Fall rate per terrain\n")
+        md.append("![fall rate and errors per terrain](stability_per_terrain.png)\n\n")
         md.append(markdown_table(fall_pretty, t_cols))
         md.append("\n## Yaw-angle MSE per terrain, rad² (Table 5)\n")
         md.append(markdown_table(yaw_pretty, t_cols))
@@ -608,6 +745,12 @@ def compare_runs(
         md.append(markdown_table(ydev_pretty, t_cols))
         md.append("\n")
         md.append(markdown_table(yvar_pretty, t_cols))
+        if trajectories_drawn:
+            md.append("\n## Paths and heading, evaluation episode 0 (Figs. 11–13)\n")
+            md.append("![paths and yaw](trajectories.png)\n")
+        if gait_drawn:
+            md.append("\n## Foot contacts on flat (Fig. 14)\n")
+            md.append("![gait](gait_flat.png)\n")
         md.append("\n## Energy per run (J) and per metre forward (J/m) per terrain (Figs. 17–19)\n")
         md.append(markdown_table(energy_pretty, t_cols))
         md.append("\n")

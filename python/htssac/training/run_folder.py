@@ -43,9 +43,15 @@ EVAL_FILE = "eval.json"  # under EVAL_DIR: htssac evaluate's settings and result
 LOCK_FILE = ".lock"
 RUN_SPEC_FILE = "run.json"
 
+
+def trace_file(episode: int) -> str:
+    """File name of evaluation episode ``episode``'s trace, under ``EVAL_DIR/<terrain>/``."""
+    return f"trace_ep{int(episode)}.npz"
+
+
 RESULT_FILES = (
     CONFIG_FILE, LAYOUT_FILE, METRICS_FILE, RUN_SPEC_FILE,
-    f"{EVAL_DIR}/*.csv", f"{EVAL_DIR}/*.json", f"{EVAL_DIR}/*.md", f"{EVAL_DIR}/*/trace_ep0.npz",
+    f"{EVAL_DIR}/*.csv", f"{EVAL_DIR}/*.json", f"{EVAL_DIR}/*.md", f"{EVAL_DIR}/*/{trace_file(0)}",
     STATUS_FILE,
 )  # fmt: skip
 """Glob patterns of a run's small results, the status last: what a results store keeps
