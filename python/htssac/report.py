@@ -423,18 +423,25 @@ def _first_traces(runs: Sequence[RunInfo], terrain: str) -> list[tuple[RunInfo, 
     return found
 
 
-def _plot_trajectories(
-    groups: Mapping[str, list[RunInfo]], terrains: Sequence[str], path: Path
-) -> bool:
-    """Per terrain the X-Y path and the yaw angle of each run's evaluation episode 0
-    (Figs. 11-13); an x marks a fall.  Nothing is drawn (False) when no run has a
-    stored trace."""
-    traces = {
+TracesByTerrain = Mapping[str, Mapping[str, list[tuple[RunInfo, Any]]]]
+"""terrain → method → (run, trace) of each run's stored evaluation episode 0."""
+
+
+def _stored_traces(groups: Mapping[str, list[RunInfo]], terrains: Sequence[str]) -> TracesByTerrain:
+    """Every stored episode-0 trace, read once for all the figures that draw them."""
+    return {
         terrain: {label: _first_traces(runs, terrain) for label, runs in groups.items()}
         for terrain in terrains
     }
+
+
+def _plot_trajectories(traces: TracesByTerrain, path: Path) -> bool:
+    """Per terrain the X-Y path and the yaw angle of each run's evaluation episode 0
+    (Figs. 11-13); an x marks a fall.  Nothing is drawn (False) when no run has a
+    stored trace."""
     if not any(found for per_method in traces.values() for found in per_method.values()):
         return False
+    terrains = list(traces)
     plt = pyplot()
     fig, axes = plt.subplots(
         len(terrains), 2, figsize=(12, 3.2 * len(terrains)), squeeze=False, layout="constrained"
@@ -471,17 +478,13 @@ GAIT_SECONDS = 3.0
 """The stretch of flat-ground episode 0 a gait diagram shows, from its start."""
 
 
-def _plot_gait(groups: Mapping[str, list[RunInfo]], path: Path) -> bool:
+def _plot_gait(traces: TracesByTerrain, path: Path) -> bool:
     """Foot contacts on flat (Fig. 14): for each method its first run's evaluation
     episode 0, the first :data:`GAIT_SECONDS`, with each foot's stance fraction over the
     whole episode.  False when no run has a stored flat trace."""
     from .evaluation import LEG_NAMES
 
-    shown = [
-        (label, found[0])
-        for label, runs in groups.items()
-        if (found := _first_traces(runs, "flat"))
-    ]
+    shown = [(label, found[0]) for label, found in traces.get("flat", {}).items() if found]
     if not shown:
         return False
     plt = pyplot()
@@ -492,7 +495,7 @@ def _plot_gait(groups: Mapping[str, list[RunInfo]], path: Path) -> bool:
         contacts = np.asarray(trace.contacts, dtype=bool)
         n = min(contacts.shape[0], int(round(GAIT_SECONDS / trace.dt)) + 1)
         t = np.arange(n) * trace.dt
-        duty = contacts[1:].mean(axis=0) if contacts.shape[0] > 1 else np.zeros(4)
+        duty = contacts[1:].mean(axis=0) if contacts.shape[0] > 1 else np.zeros(contacts.shape[1])
         for leg in range(contacts.shape[1]):
             ax.fill_between(
                 t, leg - 0.4, leg + 0.4, where=contacts[:n, leg], step="post", color="black"
@@ -656,8 +659,9 @@ def compare_runs(
     if terrains:
         _plot_speed(groups, terrains, out / "speed_per_terrain.png")
         _plot_stability(groups, terrains, out / "stability_per_terrain.png")
-        trajectories_drawn = _plot_trajectories(groups, terrains, out / "trajectories.png")
-        gait_drawn = _plot_gait(groups, out / "gait_flat.png")
+        traces = _stored_traces(groups, terrains)
+        trajectories_drawn = _plot_trajectories(traces, out / "trajectories.png")
+        gait_drawn = _plot_gait(traces, out / "gait_flat.png")
 
     # ---- Markdown
     from .evaluation import EVAL_STEPS
