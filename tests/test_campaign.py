@@ -143,7 +143,15 @@ def test_the_sweep_command_takes_a_campaign_a_run_at_a_time(tmp_path, capsys):
 
 
 @pytest.mark.parametrize(
-    "name, runs", [("methods", 22), ("network-size", 8), ("energy", 6), ("thresholds", 10)]
+    "name, runs",
+    [
+        ("methods", 22),
+        ("network-size", 8),
+        ("energy", 6),
+        ("thresholds", 10),
+        ("alive-bonus", 2),
+        ("fall-penalty", 2),
+    ],
 )
 def test_the_shipped_campaigns_load(name, runs):
     """The committed campaign files parse, find their config and layouts, evaluate the
