@@ -143,6 +143,26 @@ def test_scripted_trot_moves_forward_and_rewards_sum_to_dx() -> None:
     env.close()
 
 
+def test_max_rewarded_speed_caps_each_steps_forward_reward() -> None:
+    acts = [trot(0.01 * t) for t in range(300)]
+    free_env = LaikagoEnv(terrain="flat")
+    free = run(free_env, acts)
+    capped_env = LaikagoEnv(terrain="flat", max_rewarded_speed=0.1)
+    capped = run(capped_env, acts)
+    # The cap changes the reward only, never the motion.
+    assert np.allclose(free["obs"], capped["obs"])
+    dx = np.asarray(free["rew"])
+    limit = 0.1 * capped_env.control_dt
+    assert (dx > limit).any() and (dx < limit).any()
+    assert np.allclose(capped["rew"], np.minimum(dx, limit), atol=1e-12)
+    assert np.sum(capped["rew"]) < capped["info"][-1]["x_progress"]
+    free_env.close()
+    capped_env.close()
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="max_rewarded_speed"):
+            LaikagoEnv(max_rewarded_speed=bad)
+
+
 def test_energy_reward_penalises_larger_torques() -> None:
     acts = [trot(0.01 * t) for t in range(150)]
     totals = {}
