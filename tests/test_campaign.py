@@ -151,7 +151,7 @@ def test_the_sweep_command_takes_a_campaign_a_run_at_a_time(tmp_path, capsys):
         ("thresholds", 10),
         ("alive-bonus", 2),
         ("fall-penalty", 2),
-        ("speed-cap", 2),
+        ("speed-cap", 5),
     ],
 )
 def test_the_shipped_campaigns_load(name, runs):
