@@ -15,6 +15,7 @@ from htssac.evaluation import (
     evaluate_run,
     evaluation_settings,
     parse_terrains,
+    summarize,
 )
 from htssac.layout import HistoryLayout
 
@@ -65,6 +66,22 @@ def test_yaw_and_y_metrics():
     assert m["y_var"] == pytest.approx(np.var(ys))
     assert m["energy"] == pytest.approx(0.5 * n)
     assert m["speed"] == pytest.approx(1.0 / (10 * 0.01))
+
+
+def test_peak_tilt_is_the_largest_of_the_survived_steps():
+    n = 6
+    trace = _trace(np.linspace(0, 0.1, n), np.zeros(n), np.zeros(n), steps=10, fell=True)
+    trace.rpy[0, :2] = 1.5  # the state at reset is not a step of the run
+    trace.rpy[1:, 0] = [0.1, -0.5, 0.2, 0.0, 0.3]
+    trace.rpy[1:, 1] = [0.0, 0.1, -0.2, -0.81, 0.4]
+    m = trace.metrics()
+    assert m["peak_roll"] == pytest.approx(0.5)
+    assert m["peak_pitch"] == pytest.approx(0.81)
+    other = _trace(np.zeros(n), np.zeros(n), np.zeros(n), steps=10, fell=False).metrics()
+    assert other["peak_roll"] == other["peak_pitch"] == 0.0
+    row = summarize("flat", [m, other])
+    assert row["peak_roll"] == pytest.approx(0.25)
+    assert row["peak_pitch"] == pytest.approx(0.405)
 
 
 def test_parse_terrains():

@@ -8,6 +8,9 @@ steps records the robot's state every step.  The metrics:
 * ``fell``, ``steps_survived`` beside it (``fall_rate`` over episodes);
 * ``yaw_mse`` (rad²): mean of (yaw − yaw at reset)² over the survived steps, likewise
   ``roll_mse`` and ``pitch_mse`` around 0;
+* ``peak_roll``, ``peak_pitch`` (rad): the largest |roll| and |pitch| of the survived
+  steps, to read against the fall rule's tilt limit (``MAX_TILT`` of the environment,
+  0.8 rad): a gait that rocks near it falls on its next bad step;
 * ``y_dev`` (m): mean |y − y₀|, ``y_dev_final``, ``y_var`` (variance of y);
 * ``energy`` (J): Σ of the environment's per-step mechanical energy Σ|τ·ω|·dt, ``power``
   (W) over the survived time, ``return`` (Σ reward); per terrain also ``energy_per_m``
@@ -190,6 +193,8 @@ class Trace:
             "yaw_mse": float(np.mean(dyaw**2)) if dyaw.size else 0.0,
             "roll_mse": float(np.mean(self.rpy[1:, 0] ** 2)) if self.survived else 0.0,
             "pitch_mse": float(np.mean(self.rpy[1:, 1] ** 2)) if self.survived else 0.0,
+            "peak_roll": float(np.max(np.abs(self.rpy[1:, 0]))) if self.survived else 0.0,
+            "peak_pitch": float(np.max(np.abs(self.rpy[1:, 1]))) if self.survived else 0.0,
             "y_dev": float(np.mean(np.abs(y[1:]))) if self.survived else 0.0,
             "y_dev_final": float(abs(y[-1])),
             "y_var": float(np.var(pos[:, 1])),
@@ -464,6 +469,8 @@ SUMMARY_COLUMNS = [
     "yaw_mse",
     "roll_mse",
     "pitch_mse",
+    "peak_roll",
+    "peak_pitch",
     "y_dev",
     "y_dev_final",
     "y_var",
@@ -484,6 +491,8 @@ EPISODE_COLUMNS = [
     "yaw_mse",
     "roll_mse",
     "pitch_mse",
+    "peak_roll",
+    "peak_pitch",
     "y_dev",
     "y_dev_final",
     "y_var",
@@ -514,6 +523,8 @@ def summarize(terrain: str, rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]
         "yaw_mse": mean("yaw_mse"),
         "roll_mse": mean("roll_mse"),
         "pitch_mse": mean("pitch_mse"),
+        "peak_roll": mean("peak_roll"),
+        "peak_pitch": mean("peak_pitch"),
         "y_dev": mean("y_dev"),
         "y_dev_final": mean("y_dev_final"),
         "y_var": mean("y_var"),
