@@ -163,6 +163,25 @@ def test_max_rewarded_speed_caps_each_steps_forward_reward() -> None:
             LaikagoEnv(max_rewarded_speed=bad)
 
 
+
+def test_tilt_penalty_subtracts_the_squared_roll_and_pitch_of_each_step() -> None:
+    acts = [trot(0.01 * t) for t in range(150)]
+    free_env = LaikagoEnv(terrain="flat")
+    free = run(free_env, acts)
+    tilted_env = LaikagoEnv(terrain="flat", tilt_penalty=2.0)
+    tilted = run(tilted_env, acts)
+    # The penalty changes the reward only, never the motion.
+    assert np.allclose(free["obs"], tilted["obs"])
+    rpy = np.array([info["rpy"] for info in tilted["info"][1:]])
+    tilt = rpy[:, 0] ** 2 + rpy[:, 1] ** 2
+    assert (tilt > 0).all()
+    assert np.allclose(tilted["rew"], np.asarray(free["rew"]) - 2.0 * tilt, atol=1e-12)
+    free_env.close()
+    tilted_env.close()
+    for bad in (-1.0, float("nan")):
+        with pytest.raises(ValueError, match="tilt_penalty"):
+            LaikagoEnv(tilt_penalty=bad)
+
 def test_energy_reward_penalises_larger_torques() -> None:
     acts = [trot(0.01 * t) for t in range(150)]
     totals = {}

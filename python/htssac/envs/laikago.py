@@ -20,7 +20,10 @@ Conventions (DESIGN.md "Laikago environment"):
 * Reward ``"dx"`` (default): ``w_v·Δx`` of the base per control step, so with ``w_v = 1``
   the rewards of an episode sum to ``info["x_progress"]``.  ``"dx_energy"``:
   ``w_v·Δx − w_e·E`` with ``E = Σ|τ·ω|·dt`` over the control step.  Optional
-  ``alive_bonus`` per step and ``fall_penalty`` on a fall (both 0 by default), and
+  ``alive_bonus`` per step and ``fall_penalty`` on a fall (both 0 by default),
+  ``tilt_penalty`` (0 by default): ``tilt_penalty·(roll² + pitch²)`` of the base after the
+  step is subtracted every step, a dense signal against the tilt that the fall rule ends
+  a run at, and
   ``max_rewarded_speed`` (m/s, off by default): the rewarded Δx of a step is at most
   ``max_rewarded_speed·control_dt``, so running faster than it earns nothing more
   (backward motion is never capped).
@@ -108,7 +111,8 @@ class LaikagoEnv(gym.Env):
     ``physics_steps_per_control`` (default 10 → 100 Hz), ``actuator_latency`` (s, 0.002),
     ``kp`` (60), ``kd`` (1), ``sensor_noise`` (True/False or a scale factor),
     ``noise_std`` (overrides of :data:`NOISE_STD`), ``reward`` (dx|dx_energy), ``w_v`` (1),
-    ``w_e`` (0.005), ``alive_bonus`` (0), ``fall_penalty`` (0), ``max_rewarded_speed``
+    ``w_e`` (0.005), ``alive_bonus`` (0), ``fall_penalty`` (0), ``tilt_penalty`` (0, per
+    rad²), ``max_rewarded_speed``
     (None: off; else m/s), ``episode_steps`` (1000),
     ``action_scale`` (radians of SDK angle per unit action for abduction/hip/knee, the
     robot's default: Laikago 0.4/0.8/0.8), ``action_filter_hz`` (None: off; else the
@@ -142,6 +146,7 @@ class LaikagoEnv(gym.Env):
         w_e: float = 0.005,
         alive_bonus: float = 0.0,
         fall_penalty: float = 0.0,
+        tilt_penalty: float = 0.0,
         max_rewarded_speed: float | None = None,
         episode_steps: int = 1000,
         action_scale: tuple[float, float, float] | None = None,
@@ -229,6 +234,7 @@ class LaikagoEnv(gym.Env):
         self.w_e = number("w_e", w_e, 0.0)
         self.alive_bonus = number("alive_bonus", alive_bonus)
         self.fall_penalty = number("fall_penalty", fall_penalty, 0.0)
+        self.tilt_penalty = number("tilt_penalty", tilt_penalty, 0.0)
         if max_rewarded_speed is not None:
             max_rewarded_speed = number("max_rewarded_speed", max_rewarded_speed, 0.0, strict=True)
         self.max_rewarded_speed = max_rewarded_speed
@@ -462,6 +468,9 @@ class LaikagoEnv(gym.Env):
         reward = self.w_v * rewarded_dx + self.alive_bonus
         if self.reward_type == "dx_energy":
             reward -= self.w_e * self._energy
+        if self.tilt_penalty:
+            roll, pitch = info["rpy"][0], info["rpy"][1]
+            reward -= self.tilt_penalty * (roll * roll + pitch * pitch)
         terminated = bool(info["fell"])
         if terminated:
             reward -= self.fall_penalty
