@@ -143,44 +143,44 @@ def test_scripted_trot_moves_forward_and_rewards_sum_to_dx() -> None:
     env.close()
 
 
+def run_beside_default(actions, **options):
+    """The same actions on flat in the default environment and in one with the reward
+    ``options``: (default run, run with options, its control step).  Asserts that the
+    options change the reward only, never the motion."""
+    runs, dt = [], None
+    for kwargs in ({}, options):
+        env = LaikagoEnv(terrain="flat", **kwargs)
+        runs.append(run(env, actions))
+        dt = env.control_dt
+        env.close()
+    assert np.allclose(runs[0]["obs"], runs[1]["obs"])
+    return runs[0], runs[1], dt
+
+
 def test_max_rewarded_speed_caps_each_steps_forward_reward() -> None:
     acts = [trot(0.01 * t) for t in range(300)]
-    free_env = LaikagoEnv(terrain="flat")
-    free = run(free_env, acts)
-    capped_env = LaikagoEnv(terrain="flat", max_rewarded_speed=0.1)
-    capped = run(capped_env, acts)
-    # The cap changes the reward only, never the motion.
-    assert np.allclose(free["obs"], capped["obs"])
+    free, capped, dt = run_beside_default(acts, max_rewarded_speed=0.1)
     dx = np.asarray(free["rew"])
-    limit = 0.1 * capped_env.control_dt
+    limit = 0.1 * dt
     assert (dx > limit).any() and (dx < limit).any()
     assert np.allclose(capped["rew"], np.minimum(dx, limit), atol=1e-12)
     assert np.sum(capped["rew"]) < capped["info"][-1]["x_progress"]
-    free_env.close()
-    capped_env.close()
     for bad in (0.0, -1.0, float("nan")):
         with pytest.raises(ValueError, match="max_rewarded_speed"):
             LaikagoEnv(max_rewarded_speed=bad)
 
 
-
 def test_tilt_penalty_subtracts_the_squared_roll_and_pitch_of_each_step() -> None:
     acts = [trot(0.01 * t) for t in range(150)]
-    free_env = LaikagoEnv(terrain="flat")
-    free = run(free_env, acts)
-    tilted_env = LaikagoEnv(terrain="flat", tilt_penalty=2.0)
-    tilted = run(tilted_env, acts)
-    # The penalty changes the reward only, never the motion.
-    assert np.allclose(free["obs"], tilted["obs"])
+    free, tilted, _ = run_beside_default(acts, tilt_penalty=2.0)
     rpy = np.array([info["rpy"] for info in tilted["info"][1:]])
     tilt = rpy[:, 0] ** 2 + rpy[:, 1] ** 2
     assert (tilt > 0).all()
     assert np.allclose(tilted["rew"], np.asarray(free["rew"]) - 2.0 * tilt, atol=1e-12)
-    free_env.close()
-    tilted_env.close()
     for bad in (-1.0, float("nan")):
         with pytest.raises(ValueError, match="tilt_penalty"):
             LaikagoEnv(tilt_penalty=bad)
+
 
 def test_energy_reward_penalises_larger_torques() -> None:
     acts = [trot(0.01 * t) for t in range(150)]
