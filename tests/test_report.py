@@ -312,3 +312,50 @@ def test_report_draws_paths_and_gait_from_stored_traces(tmp_path):
     assert not any(
         (bare / "report" / name).exists() for name in ("trajectories.png", "gait_flat.png")
     )
+
+
+def test_report_draws_learning_to_walk_for_timed_runs_only(tmp_path):
+    runs = [fake_run(tmp_path, "hts-sac", s, 900, 0.5) for s in range(2)]
+    for seed, run in enumerate(runs):
+        _set_flat(run, 0.1, first_walk_epoch=4 + seed)
+        with open(run / "metrics.csv", newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        for row in rows:
+            row["eval_speed"] = 0.1 * int(row["epoch"])
+        atomic_write_csv(run / "metrics.csv", rows, list(rows[0]))
+    untimed = fake_run(tmp_path / "untimed", "sac", 0, 880, 0.3)  # no walk_rate column
+    data = compare_runs([*runs, untimed], tmp_path / "report")
+    md = (tmp_path / "report" / "report.md").read_text()
+    assert (tmp_path / "report" / "walking_curves.png").stat().st_size > 0
+    assert "![learning to walk](walking_curves.png)" in md
+    assert data["walking"][0]["runs_walked_in_training"] == 2
+    assert read_run(runs[0]).series("eval_speed")[1].tolist() == pytest.approx(
+        [0.1 * e for e in range(1, 11)]
+    )
+
+    alone = tmp_path / "alone"  # nothing timed: no figure is claimed
+    compare_runs([fake_run(alone, "sac", 1, 880, 0.3)], alone / "report")
+    assert "walking_curves.png" not in (alone / "report" / "report.md").read_text()
+    assert not (alone / "report" / "walking_curves.png").exists()
+
+
+def test_report_gives_peak_tilt_per_terrain_where_evaluated(tmp_path):
+    new = [fake_run(tmp_path, "hts-sac", s, 900, 0.5) for s in range(2)]
+    old = fake_run(tmp_path, "sac", 0, 880, 0.3)  # evaluated before the peak columns
+    for seed, run in enumerate(new):
+        path = run / "eval" / "summary.csv"
+        with open(path, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        for row in rows:
+            row["peak_roll"], row["peak_pitch"] = 0.3 + 0.1 * seed, 0.5
+        atomic_write_csv(path, rows, list(rows[0]))
+    data = compare_runs([*new, old], tmp_path / "report")
+    roll = {row["method"]: row for row in data["peak_roll"]}
+    assert roll["HTS-SAC"]["flat_mean"] == pytest.approx(0.35)
+    assert roll["HTS-SAC"]["flat_n"] == 2 and roll["SAC"]["flat_n"] == 0
+    md = (tmp_path / "report" / "report.md").read_text()
+    assert "## Peak roll and peak pitch per terrain, rad" in md
+    assert "| HTS-SAC | 0.35 ± 0.07 |" in md and "| SAC | – |" in md
+    assert "| HTS-SAC | 0.50 ± 0.00 |" in md
+    with open(tmp_path / "report" / "peak_pitch.csv", newline="") as fh:
+        assert float(next(csv.DictReader(fh))["rough_mean"]) == pytest.approx(0.5)

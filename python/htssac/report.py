@@ -4,10 +4,11 @@
   ``status.json``, ``eval/summary.csv``) and writes one Markdown report (plus a small
   HTML twin) with the paper's cross-method views: reward curves with 80% confidence bands
   (Fig. 6), final rewards (Table 3), speed per terrain (Fig. 10), HTS-SAC − SAC with its
-  80% interval, fall rate, yaw-angle MSE and Y deviation (Table 5, also as bars), paths
-  and heading of each run's evaluation episode 0 (Figs. 11–13) and its foot contacts on
-  flat (Fig. 14) from the stored traces, energy and energy per metre (Figs. 17–19), and
-  whether each method walks on flat, with its time to walk.
+  80% interval, fall rate, peak roll and pitch, yaw-angle MSE and Y deviation (Table 5,
+  also as bars), paths and heading of each run's evaluation episode 0 (Figs. 11–13) and
+  its foot contacts on flat (Fig. 14) from the stored traces, energy and energy per metre
+  (Figs. 17–19), and whether each method walks on flat, with its time to walk and the
+  speed and walk rate of its training-time evaluations against steps.
 """
 
 from __future__ import annotations
@@ -116,16 +117,20 @@ class RunInfo:
         """The group the run is reported in: the algorithm, and its variant if any."""
         return algo_label(self.algo) + (f" {self.tag}" if self.tag else "")
 
+    def series(self, column: str) -> tuple[np.ndarray, np.ndarray]:
+        """(steps, values) of one ``metrics.csv`` column, its finite points only."""
+        pts = [(_float(r.get("step")), _float(r.get(column))) for r in self.metrics if column in r]
+        arr = np.array(
+            [(s, v) for s, v in pts if math.isfinite(s) and math.isfinite(v)], dtype=float
+        ).reshape(-1, 2)
+        return arr[:, 0], arr[:, 1]
+
     def curve(self) -> tuple[np.ndarray, np.ndarray, str]:
         """(steps, returns, column) of the reward curve: eval_return, else train_return."""
         for column in ("eval_return", "train_return", "episode_return", "return"):
-            pts = [
-                (_float(r.get("step")), _float(r.get(column))) for r in self.metrics if column in r
-            ]
-            pts = [(s, v) for s, v in pts if math.isfinite(s) and math.isfinite(v)]
-            if pts:
-                arr = np.array(pts, dtype=float)
-                return arr[:, 0], arr[:, 1], column
+            steps, values = self.series(column)
+            if steps.size:
+                return steps, values, column
         return np.zeros(0), np.zeros(0), ""
 
     def final_return(self) -> float:
@@ -315,6 +320,33 @@ def _groups(runs: Sequence[RunInfo]) -> dict[str, list[RunInfo]]:
     )
 
 
+def _steps_axis(ax: Any) -> None:
+    """Label an x axis of environment steps, ticks as 50k, 100k (long numbers collide)."""
+    from matplotlib.ticker import EngFormatter
+
+    ax.set_xlabel("environment steps")
+    ax.xaxis.set_major_formatter(EngFormatter(sep=""))
+
+
+def _draw_mean_band(ax: Any, label: str, curves: Sequence[tuple[np.ndarray, np.ndarray]]) -> None:
+    """One method's curves [(steps, values)] as their mean with the 80% band over seeds,
+    interpolated onto the step range common to them."""
+    lo = max(float(s[0]) for s, _ in curves)
+    hi = min(float(s[-1]) for s, _ in curves)
+    if hi <= lo or len(curves) == 1:
+        grid = curves[0][0] if len(curves) == 1 else np.array([lo])
+    else:
+        n = max(len(s) for s, _ in curves)
+        grid = np.linspace(lo, hi, max(n, 2))
+    ys = np.stack([np.interp(grid, s, v) for s, v in curves])
+    mean, half = mean_ci80(ys, axis=0)
+    (line,) = ax.plot(
+        grid, mean, label=f"{label} (n={len(curves)})", marker="." if grid.size < 3 else None
+    )
+    if len(curves) > 1:
+        ax.fill_between(grid, mean - half, mean + half, alpha=0.25, color=line.get_color())
+
+
 def _plot_reward_curves(groups: Mapping[str, list[RunInfo]], path: Path) -> bool:
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.2))
@@ -323,24 +355,10 @@ def _plot_reward_curves(groups: Mapping[str, list[RunInfo]], path: Path) -> bool
     for label, runs in groups.items():
         curves = [run.curve() for run in runs]
         curves = [(s, v) for s, v, col in curves if s.size and (column_used.add(col) or True)]
-        if not curves:
-            continue
-        lo = max(float(s[0]) for s, _ in curves)
-        hi = min(float(s[-1]) for s, _ in curves)
-        if hi <= lo or len(curves) == 1:
-            grid = curves[0][0] if len(curves) == 1 else np.array([lo])
-        else:
-            n = max(len(s) for s, _ in curves)
-            grid = np.linspace(lo, hi, max(n, 2))
-        ys = np.stack([np.interp(grid, s, v) for s, v in curves])
-        mean, half = mean_ci80(ys, axis=0)
-        (line,) = ax.plot(
-            grid, mean, label=f"{label} (n={len(curves)})", marker="." if grid.size < 3 else None
-        )
-        if len(curves) > 1:
-            ax.fill_between(grid, mean - half, mean + half, alpha=0.25, color=line.get_color())
-        drawn = True
-    ax.set_xlabel("environment steps")
+        if curves:
+            _draw_mean_band(ax, label, curves)
+            drawn = True
+    _steps_axis(ax)
     ax.set_ylabel("episode return" + (f" ({'/'.join(sorted(column_used))})" if column_used else ""))
     ax.set_title("Training reward, mean and 80% confidence band over seeds")
     ax.grid(alpha=0.3)
@@ -348,6 +366,41 @@ def _plot_reward_curves(groups: Mapping[str, list[RunInfo]], path: Path) -> bool
         ax.legend()
     atomic_savefig(fig, path)
     return drawn
+
+
+WALKING_PANELS = (
+    ("eval_speed", "mean speed of the evaluation runs (m/s)"),
+    ("walk_rate", "share of the evaluation runs that walked"),
+)
+
+
+def _plot_walking(groups: Mapping[str, list[RunInfo]], path: Path) -> bool:
+    """How the :meth:`RunInfo.timed` runs learn to walk: the speed and walk rate of their
+    training-time evaluations against steps, mean and 80% band over seeds."""
+    from .evaluation import WALK_SPEED
+
+    timed = {label: [r for r in rs if r.timed()] for label, rs in groups.items()}
+    timed = {label: rs for label, rs in timed.items() if rs}
+    if not timed:
+        return False
+    plt = pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    for ax, (column, title) in zip(axes, WALKING_PANELS, strict=True):
+        for label, rs in timed.items():
+            curves = [c for c in (r.series(column) for r in rs) if c[0].size]
+            if curves:
+                _draw_mean_band(ax, label, curves)
+        _steps_axis(ax)
+        ax.set_title(title)
+        ax.grid(alpha=0.3)
+    axes[0].axhline(WALK_SPEED, color="grey", lw=0.8, ls="--")
+    axes[1].set_ylim(-0.02, 1.02)
+    labelled = [ax for ax in axes if ax.get_legend_handles_labels()[0]]
+    if labelled:
+        labelled[0].legend(fontsize=8)
+    fig.suptitle("Training-time evaluations on flat, mean and 80% confidence band over seeds")
+    atomic_savefig(fig, path)
+    return True
 
 
 def _terrains(runs: Sequence[RunInfo]) -> list[str]:
@@ -615,6 +668,8 @@ def compare_runs(
     speed_pretty, speed_raw = per_terrain("speed_mean", 3)
     yaw_pretty, yaw_raw = per_terrain("yaw_mse", 5)
     fall_pretty, fall_raw = per_terrain("fall_rate", 2)
+    roll_pretty, roll_raw = per_terrain("peak_roll", 2)
+    pitch_pretty, pitch_raw = per_terrain("peak_pitch", 2)
     ydev_pretty, ydev_raw = per_terrain("y_dev", 3)
     yvar_pretty, yvar_raw = per_terrain("y_var", 4)
     energy_pretty, energy_raw = per_terrain("energy", 0)
@@ -623,6 +678,8 @@ def compare_runs(
         atomic_write_csv(out / "speed.csv", speed_raw, raw_cols)
         atomic_write_csv(out / "yaw_mse.csv", yaw_raw, raw_cols)
         atomic_write_csv(out / "fall_rate.csv", fall_raw, raw_cols)
+        atomic_write_csv(out / "peak_roll.csv", roll_raw, raw_cols)
+        atomic_write_csv(out / "peak_pitch.csv", pitch_raw, raw_cols)
         atomic_write_csv(out / "y_deviation.csv", ydev_raw, raw_cols)
         atomic_write_csv(out / "y_variance.csv", yvar_raw, raw_cols)
         atomic_write_csv(out / "energy.csv", energy_raw, raw_cols)
@@ -655,6 +712,7 @@ def compare_runs(
 
     # ---- plots
     curves_drawn = _plot_reward_curves(groups, out / "reward_curves.png")
+    walking_drawn = _plot_walking(groups, out / "walking_curves.png")
     trajectories_drawn = gait_drawn = False
     if terrains:
         _plot_speed(groups, terrains, out / "speed_per_terrain.png")
@@ -664,6 +722,7 @@ def compare_runs(
         gait_drawn = _plot_gait(traces, out / "gait_flat.png")
 
     # ---- Markdown
+    from .envs import MAX_TILT
     from .evaluation import EVAL_STEPS
     from .evaluation import MAX_WALKING_FALL_RATE as max_fall
     from .evaluation import WALK_SPEED as walk_speed
@@ -699,6 +758,8 @@ def compare_runs(
     )
     md.append("\n## Does it walk? Flat ground, mean over seeds, and time to walk\n")
     md.append(_walking_table(walk_rows))
+    if walking_drawn:
+        md.append("\n![learning to walk](walking_curves.png)\n")
     md.append(
         f"\nA method walks when the mean flat speed of its seeds evaluated on flat is ≥ "
         f"{walk_speed} m/s and their mean flat fall rate ≤ {max_fall:.0%}. Time to walk: "
@@ -706,7 +767,8 @@ def compare_runs(
         "machine) of a run's first training evaluation with a walking run (the full "
         f"{EVAL_STEPS}-step run without a fall at ≥ {walk_speed} m/s), median over the runs "
         f"that walked; only runs trained on flat with {EVAL_STEPS}-step evaluations are "
-        "timed.\n"
+        "timed. The figure shows those runs' training evaluations (the deterministic "
+        "policy of each epoch), mean and 80% band over seeds.\n"
     )
     if terrains:
         md.append("\n## Average forward speed per terrain, m/s (Fig. 10)\n")
@@ -743,6 +805,17 @@ def compare_runs(
         md.append("\n## Fall rate per terrain\n")
         md.append("![fall rate and errors per terrain](stability_per_terrain.png)\n\n")
         md.append(markdown_table(fall_pretty, t_cols))
+        md.append("\n## Peak roll and peak pitch per terrain, rad\n")
+        md.append("\nPeak roll:\n\n")
+        md.append(markdown_table(roll_pretty, t_cols))
+        md.append("\nPeak pitch:\n\n")
+        md.append(markdown_table(pitch_pretty, t_cols))
+        md.append(
+            "\nThe largest |roll| and |pitch| of each evaluation run, mean over a seed's runs, "
+            "then mean ± std over seeds; a run that tipped over passes the fall rule's "
+            f"{MAX_TILT} rad limit at its last step, so read them beside the fall rate. – where "
+            "the runs were evaluated before these columns existed.\n"
+        )
         md.append("\n## Yaw-angle MSE per terrain, rad² (Table 5)\n")
         md.append(markdown_table(yaw_pretty, t_cols))
         md.append("\n## Lateral (Y) deviation and its variance per terrain, m and m² (Table 5)\n")
@@ -776,6 +849,8 @@ def compare_runs(
         "speed": speed_raw,
         "yaw_mse": yaw_raw,
         "fall_rate": fall_raw,
+        "peak_roll": roll_raw,
+        "peak_pitch": pitch_raw,
         "y_deviation": ydev_raw,
         "y_variance": yvar_raw,
         "energy": energy_raw,

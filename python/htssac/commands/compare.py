@@ -14,9 +14,11 @@ DESCRIPTION = (
     "Read run folders (config.json, metrics.csv, status.json, eval/summary.csv) and write "
     "REPORT_DIR/report.md (and report.html) with reward curves and 80% confidence bands "
     "over seeds (Fig. 6), speed per terrain (Fig. 10), yaw-angle MSE (Table 5), fall rates, "
+    "peak roll and pitch, "
     "energy, final rewards (Table 3), HTS-SAC - SAC with its 80% interval, and whether each "
     f"method walks on flat (mean speed >= {WALK_SPEED} m/s, mean fall rate <= "
-    f"{MAX_WALKING_FALL_RATE:.0%}) with its time to walk, plus CSV tables. Every run is "
+    f"{MAX_WALKING_FALL_RATE:.0%}) with its time to walk and its training-time evaluations "
+    "(speed and walk rate against steps), plus CSV tables. Every run is "
     "listed. A folder holding run folders (a sweep) may be given instead of the runs, or a "
     "results store (its finished runs under STORE/runs/)."
 )
