@@ -805,11 +805,14 @@ def compare_runs(
         md.append("\n## Fall rate per terrain\n")
         md.append("![fall rate and errors per terrain](stability_per_terrain.png)\n\n")
         md.append(markdown_table(fall_pretty, t_cols))
-        md.append("\n## Peak roll and peak pitch per terrain, rad\n")
-        md.append("\nPeak roll:\n\n")
-        md.append(markdown_table(roll_pretty, t_cols))
-        md.append("\nPeak pitch:\n\n")
-        md.append(markdown_table(pitch_pretty, t_cols))
+        md.append(
+            _table_pair(
+                "Peak roll and peak pitch per terrain, rad",
+                ("Peak roll", roll_pretty),
+                ("Peak pitch", pitch_pretty),
+                t_cols,
+            )
+        )
         md.append(
             "\nThe largest |roll| and |pitch| of each evaluation run, mean over a seed's runs, "
             "then mean ± std over seeds; a run that tipped over passes the fall rule's "
@@ -818,20 +821,28 @@ def compare_runs(
         )
         md.append("\n## Yaw-angle MSE per terrain, rad² (Table 5)\n")
         md.append(markdown_table(yaw_pretty, t_cols))
-        md.append("\n## Lateral (Y) deviation and its variance per terrain, m and m² (Table 5)\n")
-        md.append(markdown_table(ydev_pretty, t_cols))
-        md.append("\n")
-        md.append(markdown_table(yvar_pretty, t_cols))
+        md.append(
+            _table_pair(
+                "Lateral (Y) deviation and its variance per terrain, m and m² (Table 5)",
+                ("Mean lateral deviation |y − y₀| (m)", ydev_pretty),
+                ("Variance of y (m²)", yvar_pretty),
+                t_cols,
+            )
+        )
         if trajectories_drawn:
             md.append("\n## Paths and heading, evaluation episode 0 (Figs. 11–13)\n")
             md.append("![paths and yaw](trajectories.png)\n")
         if gait_drawn:
             md.append("\n## Foot contacts on flat (Fig. 14)\n")
             md.append("![gait](gait_flat.png)\n")
-        md.append("\n## Energy per run (J) and per metre forward (J/m) per terrain (Figs. 17–19)\n")
-        md.append(markdown_table(energy_pretty, t_cols))
-        md.append("\n")
-        md.append(markdown_table(cot_pretty, t_cols))
+        md.append(
+            _table_pair(
+                "Energy per run (J) and per metre forward (J/m) per terrain (Figs. 17–19)",
+                ("Energy per run (J)", energy_pretty),
+                ("Energy per metre forward (J/m)", cot_pretty),
+                t_cols,
+            )
+        )
         md.append(
             "\nEnergy = Σ|τ·ω|·dt over a run (it ends at a fall); per metre = all runs' "
             "energy over all runs' forward distance (the cost of transport), blank where "
@@ -861,6 +872,19 @@ def compare_runs(
     }
     atomic_write_json(out / "report.json", data)
     return data
+
+
+def _table_pair(
+    heading: str,
+    first: tuple[str, Sequence[Mapping[str, Any]]],
+    second: tuple[str, Sequence[Mapping[str, Any]]],
+    columns: Sequence[str],
+) -> str:
+    """A report section of two tables with the same columns, each under its label."""
+    parts = [f"\n## {heading}\n"]
+    for label, rows in (first, second):
+        parts.append(f"\n{label}:\n\n{markdown_table(rows, columns)}")
+    return "".join(parts)
 
 
 def _walking_rows(groups: Mapping[str, list[RunInfo]]) -> list[dict[str, Any]]:
