@@ -198,22 +198,27 @@ def test_compare_states_hts_sac_minus_sac_per_terrain(tmp_path):
     assert compare_runs(runs[:3], tmp_path / "only-hts")["hts_minus_sac"] == []
 
 
+def _edit_csv(path, edit):
+    """Rewrite the CSV file ``path`` after ``edit(rows)`` has changed its rows in place."""
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    edit(rows)
+    atomic_write_csv(path, rows, list(rows[0]))
+
+
 def _set_flat(run, fall_rate, first_walk_epoch=None):
     """Give a fake run a flat fall rate, 1000-step training evaluations and walk_rate > 0
     from ``first_walk_epoch`` on."""
     config = json.loads((run / "config.json").read_text())
     atomic_write_json(run / "config.json", {**config, "eval_steps": 1000})
-    path = run / "eval" / "summary.csv"
-    with open(path, newline="") as fh:
-        rows = list(csv.DictReader(fh))
-    rows[0]["fall_rate"] = fall_rate
-    atomic_write_csv(path, rows, list(rows[0]))
-    with open(run / "metrics.csv", newline="") as fh:
-        metrics = list(csv.DictReader(fh))
-    for row in metrics:
-        walked = first_walk_epoch is not None and int(row["epoch"]) >= first_walk_epoch
-        row["walk_rate"] = 0.4 if walked else 0.0
-    atomic_write_csv(run / "metrics.csv", metrics, list(metrics[0]))
+    _edit_csv(run / "eval" / "summary.csv", lambda rows: rows[0].update(fall_rate=fall_rate))
+
+    def walk_rates(metrics):
+        for row in metrics:
+            walked = first_walk_epoch is not None and int(row["epoch"]) >= first_walk_epoch
+            row["walk_rate"] = 0.4 if walked else 0.0
+
+    _edit_csv(run / "metrics.csv", walk_rates)
 
 
 def test_report_says_whether_each_method_walks_and_how_soon(tmp_path):
@@ -264,9 +269,7 @@ def test_walking_verdict_at_exactly_the_fall_limit_and_untimed_runs(tmp_path):
     atomic_write_json(short / "config.json", {**config, "eval_steps": 300})
     old = fake_run(tmp_path / "old", "sac", 9, 900, 0.5)
     _set_flat(old, 0.2)
-    with open(old / "metrics.csv", newline="") as fh:
-        rows = [{k: v for k, v in r.items() if k != "walk_rate"} for r in csv.DictReader(fh)]
-    atomic_write_csv(old / "metrics.csv", rows, list(rows[0]))
+    _edit_csv(old / "metrics.csv", lambda rows: [row.pop("walk_rate") for row in rows])
     data = compare_runs([*runs, slope, short, old], tmp_path / "report")
     (row,) = data["walking"]
     assert row["walks"] is True and row["flat_n"] == 6
@@ -318,11 +321,10 @@ def test_report_draws_learning_to_walk_for_timed_runs_only(tmp_path):
     runs = [fake_run(tmp_path, "hts-sac", s, 900, 0.5) for s in range(2)]
     for seed, run in enumerate(runs):
         _set_flat(run, 0.1, first_walk_epoch=4 + seed)
-        with open(run / "metrics.csv", newline="") as fh:
-            rows = list(csv.DictReader(fh))
-        for row in rows:
-            row["eval_speed"] = 0.1 * int(row["epoch"])
-        atomic_write_csv(run / "metrics.csv", rows, list(rows[0]))
+        _edit_csv(
+            run / "metrics.csv",
+            lambda rows: [row.update(eval_speed=0.1 * int(row["epoch"])) for row in rows],
+        )
     untimed = fake_run(tmp_path / "untimed", "sac", 0, 880, 0.3)  # no walk_rate column
     data = compare_runs([*runs, untimed], tmp_path / "report")
     md = (tmp_path / "report" / "report.md").read_text()
@@ -343,12 +345,11 @@ def test_report_gives_peak_tilt_per_terrain_where_evaluated(tmp_path):
     new = [fake_run(tmp_path, "hts-sac", s, 900, 0.5) for s in range(2)]
     old = fake_run(tmp_path, "sac", 0, 880, 0.3)  # evaluated before the peak columns
     for seed, run in enumerate(new):
-        path = run / "eval" / "summary.csv"
-        with open(path, newline="") as fh:
-            rows = list(csv.DictReader(fh))
-        for row in rows:
-            row["peak_roll"], row["peak_pitch"] = 0.3 + 0.1 * seed, 0.5
-        atomic_write_csv(path, rows, list(rows[0]))
+        peaks = {"peak_roll": 0.3 + 0.1 * seed, "peak_pitch": 0.5}
+        _edit_csv(
+            run / "eval" / "summary.csv",
+            lambda rows, peaks=peaks: [row.update(peaks) for row in rows],
+        )
     data = compare_runs([*new, old], tmp_path / "report")
     roll = {row["method"]: row for row in data["peak_roll"]}
     assert roll["HTS-SAC"]["flat_mean"] == pytest.approx(0.35)
