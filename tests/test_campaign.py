@@ -157,6 +157,7 @@ def test_the_sweep_command_takes_a_campaign_a_run_at_a_time(tmp_path, capsys):
         ("tilt-penalty", 2),
         ("grouped-encoder", 2),
         ("grouped-encoder-150k", 3),
+        ("flat-encoder", 3),
     ],
 )
 def test_the_shipped_campaigns_load(name, runs):
