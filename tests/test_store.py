@@ -148,3 +148,56 @@ def test_a_campaign_of_two_tiny_runs_across_machines(tmp_path, monkeypatch):
 
     assert cli.main(["compare", str(store), "--out", str(tmp_path / "rep")]) == 0
     assert "sac-flat-s0-h8" in (tmp_path / "rep" / "report.md").read_text()
+
+
+def _tree(root):
+    """Every path under ``root`` with its size and modification time."""
+    return {
+        (str(p.relative_to(root)), p.stat().st_size, p.stat().st_mtime_ns) for p in root.rglob("*")
+    }
+
+
+def test_a_dry_run_plans_like_the_sweep_and_changes_nothing(tmp_path, monkeypatch):
+    """--dry-run: every run's outcome as the sweep would decide it (stored, skipped, to
+    run, later, in use), each run's state in OUT, and not a file written or removed."""
+    from htssac.sweep import plan_runs, run_sweep
+    from htssac.training.run_folder import RunFolderLock, run_state
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # a dry run never needs Ray
+    specs = plan_runs("sac", "0-5", "flat", base_config=_config())
+    by_seed = {spec.seed: spec for spec in specs}
+    store, out = ResultsStore(tmp_path / "store"), tmp_path / "out"
+    store.publish("sac-flat-s0", _fake_run(tmp_path / "work" / "s0", by_seed[0].config))
+    store.run_path("sac-flat-s1").mkdir(parents=True)  # a partial copy: redone
+    (store.run_path("sac-flat-s1") / "metrics.csv").write_text("step\n60\n")
+    _fake_run(out / "sac-flat-s2", by_seed[2].config)  # finished here: stored by the sweep
+    _fake_run(out / "sac-flat-s3", by_seed[3].config, state="running")  # killed at 120
+    _fake_run(out / "sac-flat-s4", by_seed[4].config, state="running")  # trained elsewhere now
+    lock = RunFolderLock(out / "sac-flat-s4")
+    before = _tree(tmp_path)
+
+    plan = run_sweep(out, specs, store=store, max_runs=2, dry_run=True, log=None)
+    rows = {row["run"]: row for row in plan["runs"]}
+    assert {name: row["outcome"] for name, row in rows.items()} == {
+        "sac-flat-s0": "stored",
+        "sac-flat-s1": "to run",
+        "sac-flat-s2": "skipped",
+        "sac-flat-s3": "to run",
+        "sac-flat-s4": "in use",
+        "sac-flat-s5": "later",
+    }
+    assert rows["sac-flat-s3"]["state"] == "interrupted" and rows["sac-flat-s3"]["step"] == 120
+    assert rows["sac-flat-s4"]["state"] == "running" and rows["sac-flat-s5"]["state"] == "–"
+    assert _tree(tmp_path) == before  # no sweep.json, no run.json, the partial copy kept
+    lock.release()
+    assert run_state(out / "sac-flat-s4") == "interrupted"
+
+    # a run trained with other settings is refused as the sweep refuses it; an OUT that is
+    # not there is not created
+    longer = plan_runs("sac", "0", "flat", base_config=_config(total_steps=240))
+    with pytest.raises(ValueError, match="total_steps"):
+        run_sweep(out, longer, store=store, dry_run=True, log=None)
+    lines = []
+    run_sweep(tmp_path / "nowhere", specs[:1], dry_run=True, log=lines.append)
+    assert not (tmp_path / "nowhere").exists()
+    assert "1 to run" in lines[0] and "| sac-flat-s0 | sac |" in lines[-1]

@@ -171,3 +171,24 @@ def test_sweep_without_ray_says_how_to_install_it(tmp_path, capsys, monkeypatch)
     assert cli.main(args) == 2
     err = capsys.readouterr().err.strip()
     assert "pip install 'htssac[sweep]'" in err and len(err.splitlines()) == 1
+
+
+def test_a_run_another_process_trains_keeps_its_status(tmp_path):
+    """A run whose folder lock is held elsewhere is left alone by the sweep ("in use")
+    and never marked failed, even when a task reaches it and fails on the lock."""
+    from htssac.sweep import execute_run
+    from htssac.training import train
+    from htssac.training.run_folder import RunFolderLock, read_status
+
+    specs = plan_runs("sac", "0", "flat", base_config=_pendulum_config(total_steps=60))
+    run = tmp_path / "sweep" / specs[0].name
+    train(specs[0].config, run)
+    (run / "status.json").write_text(json.dumps({"state": "running", "step": 60}))
+    lock = RunFolderLock(run)
+    res = run_sweep(tmp_path / "sweep", specs, num_cpus=1, log=None)
+    assert res["counts"] == {"in use": 1} and not ray.is_initialized()
+    failed = execute_run(specs[0].config, str(run))
+    assert failed["outcome"] == "failed" and "in use by another" in failed["error"]
+    assert read_status(run) == {"state": "running", "step": 60}
+    assert not (run / "error.txt").exists()
+    lock.release()

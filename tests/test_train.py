@@ -348,6 +348,29 @@ def test_a_run_folder_in_use_is_refused(tmp_path):
     assert train(quick(total_steps=300), run, resume=True)["step"] == 300
 
 
+def test_a_probe_of_the_lock_keeps_no_trainer_out(tmp_path):
+    """``in_use`` (what a sweep's summary and --dry-run ask of every run) holds a shared
+    lock for an instant; a trainer that meets it waits it out instead of failing."""
+    import fcntl
+    import os
+    import threading
+
+    from htssac.training.run_folder import RunFolderLock, in_use, run_state, write_status
+
+    run = tmp_path / "run"
+    run.mkdir()
+    assert not in_use(run) and not (run / ".lock").exists()  # the probe creates nothing
+    write_status(run, "running", 100, 200)
+    holder = RunFolderLock(run)
+    assert in_use(run) and run_state(run) == "running"
+    holder.release()
+    assert not in_use(run) and run_state(run) == "interrupted"
+    probe = os.open(run / ".lock", os.O_RDONLY)
+    fcntl.flock(probe, fcntl.LOCK_SH)  # a probe caught mid-way
+    threading.Timer(0.08, os.close, args=(probe,)).start()
+    RunFolderLock(run).release()  # waited for the probe, then locked
+
+
 def test_replay_files_that_are_not_buffers_are_clear_errors(tmp_path):
     from htssac.agents import ReplayBuffer
 

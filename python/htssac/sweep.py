@@ -11,8 +11,11 @@ False)``); ``address`` joins an existing cluster instead (``"auto"`` or
   other runs go on.
 * A restarted sweep skips finished runs (``status.json`` says ``finished``) and resumes
   interrupted or failed runs from their last checkpoint (``train(config, dir,
-  resume=True)``).
+  resume=True)``).  A run that another process is training now (it holds the run
+  folder's lock) is left alone: ``"in use"``.
 * ``sweep.json`` / ``sweep.md`` list every run and its outcome, updated as runs end.
+* ``dry_run`` makes every one of these decisions and acts on none: it returns the plan
+  (and logs it as a table) without training, starting Ray, or writing or removing a file.
 * With a results store (``store``, :mod:`htssac.store`), each finished run's small results
   are published to ``STORE/runs/<run>/``; a run already done there is skipped even when
   ``OUT`` is empty (another machine, another day), a partial one is redone, and the
@@ -26,6 +29,7 @@ import os
 import shutil
 import time
 import traceback
+from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,7 +38,15 @@ from typing import Any
 from .fileio import atomic_write_json, atomic_write_text
 from .outputs import markdown_table
 from .store import ResultsStore, evaluation_differs, settings_differ
-from .training.run_folder import EVAL_DIR, RUN_SPEC_FILE, STATUS_FILE, read_state, read_status
+from .training.run_folder import (
+    EVAL_DIR,
+    RUN_SPEC_FILE,
+    STATUS_FILE,
+    in_use,
+    read_state,
+    read_status,
+    run_state,
+)
 
 
 @dataclass(frozen=True)
@@ -201,7 +213,8 @@ def execute_run(
         how = train_or_resume(config, run, train_fn)
     except Exception as exc:  # a failed run is reported, the sweep goes on
         error = f"{type(exc).__name__}: {exc}"
-        mark_failed(run, error, traceback.format_exc())
+        if not in_use(run):  # another process's run keeps its status
+            mark_failed(run, error, traceback.format_exc())
         return {"outcome": "failed", "error": error, "wall_time_s": time.time() - t0}
     state = read_state(run)
     if state != "finished":
@@ -241,6 +254,7 @@ def run_sweep(
     log: Callable[[str], None] | None = print,
     store: str | os.PathLike[str] | ResultsStore | None = None,
     max_runs: int | None = None,
+    dry_run: bool = False,
 ) -> dict[str, Any]:
     """Run ``specs`` as Ray tasks into ``out_dir``; returns (and writes) the sweep summary.
 
@@ -254,6 +268,9 @@ def run_sweep(
     ``store``: a results store (see the module doc); its report is rebuilt at the end.
     ``max_runs``: train at most this many of the runs still to do, in plan order (the
     others are ``"later"``: the next call takes them).
+    ``dry_run``: decide as above, then return the plan (runs to train are ``"to run"``)
+    and log it as a table; nothing is trained, written or removed, and Ray is not started.
+    A stored or finished run trained with other settings is refused all the same.
     """
     if max_runs is not None and (isinstance(max_runs, bool) or int(max_runs) < 1):
         raise ValueError(f"max_runs must be at least 1, got {max_runs}")
@@ -305,12 +322,18 @@ def run_sweep(
             results[spec.name] = {"outcome": "stored", "wall_time_s": 0.0}
         elif state == "partial":
             say(f"  {spec.name}: the store holds a partial copy; it is redone")
-            store.discard(spec.name)
-    out.mkdir(parents=True, exist_ok=True)
+            if not dry_run:
+                store.discard(spec.name)
+    if not dry_run:
+        out.mkdir(parents=True, exist_ok=True)
     for spec in specs:
         if spec.name in results:
             continue
         run = out / spec.name
+        if in_use(run):  # training it too would only fail on the lock
+            say(f"  {spec.name}: another process is training it; left alone")
+            results[spec.name] = {"outcome": "in use"}
+            continue
         if read_state(run) == "finished":
             differ = settings_differ(run, spec.config)
             if differ:  # never report (or store) a run of another budget under this name
@@ -320,9 +343,13 @@ def run_sweep(
                 )
             if finished_in(run) and evaluate and evaluation_differs(run, evaluate):
                 say(f"  {spec.name}: evaluated otherwise than this sweep asks; evaluated again")
+                if dry_run:
+                    todo.append(spec)
+                    continue
                 shutil.rmtree(run / EVAL_DIR)  # the training is kept (execute_run skips it)
         if finished_in(run):
-            keep(spec)
+            if not dry_run:
+                keep(spec)
             results[spec.name] = {"outcome": "skipped", "wall_time_s": 0.0}
         else:
             todo.append(spec)
@@ -330,10 +357,21 @@ def run_sweep(
     todo = todo[: len(todo) - len(later)]
     for spec in later:
         results[spec.name] = {"outcome": "later"}
+    busy = sum(res["outcome"] == "in use" for res in results.values())
     say(
-        f"sweep: {len(specs)} run(s), {len(specs) - len(todo) - len(later)} finished already, "
-        f"{len(todo)} to run" + (f", {len(later)} left for a later call" if later else "")
+        f"sweep: {len(specs)} run(s), {len(specs) - len(todo) - len(later) - busy} finished "
+        f"already, {len(todo)} to run"
+        + (f", {busy} in use by another process" if busy else "")
+        + (f", {len(later)} left for a later call" if later else "")
     )
+    if dry_run:
+        for spec in todo:
+            results[spec.name] = {"outcome": "to run"}
+        rows = _summary_rows(out, specs, results)
+        say(
+            markdown_table(rows, [c for c in _SUMMARY_COLUMNS if c not in ("wall_time_s", "error")])
+        )
+        return {"out": str(out), "runs": rows, "counts": _count(rows), "wall_time_s": None}
     _write_summary(out, specs, results)
     t0 = time.time()
     if todo:
@@ -429,15 +467,20 @@ def _start_ray(
     return ray, True
 
 
-def _write_summary(
-    out: Path,
-    specs: Sequence[RunSpec],
-    results: Mapping[str, Mapping[str, Any]],
-    wall: float | None = None,
-) -> dict[str, Any]:
+_SUMMARY_COLUMNS = ("run", "algo", "tag", "terrain", "seed", "outcome", "state", "step",
+                    "wall_time_s", "error")  # fmt: skip
+"""The columns of ``sweep.json``'s rows and ``sweep.md``'s table (``state`` and ``step``:
+the run folder's status in ``OUT``, a ``running`` one that no process trains being
+``interrupted``; see :func:`htssac.training.run_folder.run_state`)."""
+
+
+def _summary_rows(
+    out: Path, specs: Sequence[RunSpec], results: Mapping[str, Mapping[str, Any]]
+) -> list[dict[str, Any]]:
     rows = []
     for spec in specs:
-        res = results.get(spec.name, {})
+        run = out / spec.name
+        res, status = results.get(spec.name, {}), read_status(run)
         rows.append(
             {
                 "run": spec.name,
@@ -446,14 +489,27 @@ def _write_summary(
                 "terrain": spec.terrain,
                 "seed": spec.seed,
                 "outcome": res.get("outcome", "pending"),
-                "state": read_state(out / spec.name) or "–",
+                "state": run_state(run) or "–",
+                "step": status.get("step", "–"),
                 "wall_time_s": res.get("wall_time_s"),
                 "error": res.get("error", ""),
             }
         )
-    counts: dict[str, int] = {}
-    for row in rows:
-        counts[row["outcome"]] = counts.get(row["outcome"], 0) + 1
+    return rows
+
+
+def _count(rows: Sequence[Mapping[str, Any]]) -> dict[str, int]:
+    return dict(Counter(row["outcome"] for row in rows))
+
+
+def _write_summary(
+    out: Path,
+    specs: Sequence[RunSpec],
+    results: Mapping[str, Mapping[str, Any]],
+    wall: float | None = None,
+) -> dict[str, Any]:
+    rows = _summary_rows(out, specs, results)
+    counts = _count(rows)
     summary = {"out": str(out), "runs": rows, "counts": counts, "wall_time_s": wall}
     atomic_write_json(out / "sweep.json", summary)
     atomic_write_text(
@@ -461,10 +517,7 @@ def _write_summary(
         "# Sweep\n\n"
         + ", ".join(f"{v} {k}" for k, v in counts.items())
         + "\n\n"
-        + markdown_table(
-            rows,
-            ["run", "algo", "tag", "terrain", "seed", "outcome", "state", "wall_time_s", "error"],
-        )
+        + markdown_table(rows, list(_SUMMARY_COLUMNS))
         + f"\nCompare with `htssac compare {out} --out REPORT_DIR`.\n",
     )
     return summary

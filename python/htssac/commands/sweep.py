@@ -21,7 +21,9 @@ DESCRIPTION = (
     "FILE takes the runs, their evaluation and the store from a campaign file "
     "(docs/experiments/<campaign>/campaign.toml; see htssac.campaign), and --max-runs N "
     "trains only the next N runs of it, so that a long campaign is finished a few runs a "
-    "session by re-running the same command."
+    "session by re-running the same command. --dry-run prints what the same command "
+    "would do (each run stored, skipped, to run or later, with its state and step in OUT) "
+    "and changes nothing."
 )
 
 _RUN_OPTIONS = ("algos", "seeds", "terrains", "store", "tag", "total_steps", "config", "set",
@@ -53,6 +55,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
         default=argparse.SUPPRESS,
         help="train at most N of the runs still to do (in plan order); the rest wait for "
         "the next invocation",
+    )
+    parser.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="print the plan (stored, skipped, to run, later; each run's state and step in "
+        "OUT) and exit: nothing is trained, written or removed, and Ray is not started",
     )
     parser.add_argument(
         "--store",
@@ -143,6 +151,7 @@ def run(args: argparse.Namespace) -> int:
         ship_code=args.ship_code,
         store=store,
         max_runs=max_runs,
+        dry_run=args.dry_run,
     )
     return 1 if summary["counts"].get("failed") else 0
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+import time
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -132,6 +133,9 @@ def last_step(run_dir: Path) -> int:
 
 
 # ----- lock -----------------------------------------------------------------------------------
+_LOCK_ATTEMPTS, _LOCK_RETRY_S = 5, 0.05
+
+
 class RunFolderLock:
     """An exclusive lock on ``RUN/.lock``, so that two processes never write one run.
 
@@ -154,17 +158,53 @@ class RunFolderLock:
         except ImportError:
             return
         fd = os.open(self.run_dir / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o666)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
-            raise ValueError(f"{self.run_dir} is in use by another training process") from None
+        for attempt in range(_LOCK_ATTEMPTS):  # outlast an in_use() probe's instant
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except OSError:
+                if attempt == _LOCK_ATTEMPTS - 1:
+                    os.close(fd)
+                    raise ValueError(
+                        f"{self.run_dir} is in use by another training process"
+                    ) from None
+                time.sleep(_LOCK_RETRY_S)
         self.fd = fd
 
     def release(self) -> None:
         if self.fd is not None:
             os.close(self.fd)
             self.fd = None
+
+
+def in_use(run_dir: Path) -> bool:
+    """Whether a training process holds the run's lock now (``False`` where ``fcntl`` is
+    missing).  The probe takes a shared lock for an instant and never creates the lock
+    file; a trainer that meets it retries (:class:`RunFolderLock`), so it keeps none out."""
+    try:
+        import fcntl
+    except ImportError:
+        return False
+    try:
+        fd = os.open(Path(run_dir) / LOCK_FILE, os.O_RDONLY)
+    except OSError:  # no lock file: never trained here
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except OSError:
+        return True
+    finally:
+        os.close(fd)  # closing drops the probe's lock
+    return False
+
+
+def run_state(run_dir: Path) -> str | None:
+    """:func:`read_state`, except that a run whose status says ``running`` while no process
+    holds its lock is ``"interrupted"`` (killed, or its machine gone; a resume continues it)."""
+    state = read_state(run_dir)
+    if state == "running" and not in_use(run_dir):
+        return "interrupted"
+    return state
 
 
 # ----- starting and resuming ------------------------------------------------------------------
