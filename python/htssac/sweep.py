@@ -367,11 +367,10 @@ def run_sweep(
     if dry_run:
         for spec in todo:
             results[spec.name] = {"outcome": "to run"}
-        rows = _summary_rows(out, specs, results)
-        say(
-            markdown_table(rows, [c for c in _SUMMARY_COLUMNS if c not in ("wall_time_s", "error")])
-        )
-        return {"out": str(out), "runs": rows, "counts": _count(rows), "wall_time_s": None}
+        plan = _summary(out, specs, results)
+        columns = [c for c in _SUMMARY_COLUMNS if c not in ("wall_time_s", "error")]
+        say(markdown_table(plan["runs"], columns))
+        return plan
     _write_summary(out, specs, results)
     t0 = time.time()
     if todo:
@@ -474,9 +473,13 @@ the run folder's status in ``OUT``, a ``running`` one that no process trains bei
 ``interrupted``; see :func:`htssac.training.run_folder.run_state`)."""
 
 
-def _summary_rows(
-    out: Path, specs: Sequence[RunSpec], results: Mapping[str, Mapping[str, Any]]
-) -> list[dict[str, Any]]:
+def _summary(
+    out: Path,
+    specs: Sequence[RunSpec],
+    results: Mapping[str, Mapping[str, Any]],
+    wall: float | None = None,
+) -> dict[str, Any]:
+    """The sweep summary (``sweep.json``'s content): a row per run and the outcome counts."""
     rows = []
     for spec in specs:
         run = out / spec.name
@@ -495,11 +498,8 @@ def _summary_rows(
                 "error": res.get("error", ""),
             }
         )
-    return rows
-
-
-def _count(rows: Sequence[Mapping[str, Any]]) -> dict[str, int]:
-    return dict(Counter(row["outcome"] for row in rows))
+    counts = dict(Counter(row["outcome"] for row in rows))
+    return {"out": str(out), "runs": rows, "counts": counts, "wall_time_s": wall}
 
 
 def _write_summary(
@@ -508,9 +508,8 @@ def _write_summary(
     results: Mapping[str, Mapping[str, Any]],
     wall: float | None = None,
 ) -> dict[str, Any]:
-    rows = _summary_rows(out, specs, results)
-    counts = _count(rows)
-    summary = {"out": str(out), "runs": rows, "counts": counts, "wall_time_s": wall}
+    summary = _summary(out, specs, results, wall)
+    rows, counts = summary["runs"], summary["counts"]
     atomic_write_json(out / "sweep.json", summary)
     atomic_write_text(
         out / "sweep.md",
