@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import subprocess
 import sys
 
 import pytest
@@ -120,6 +121,20 @@ def test_sweep_command_errors(tmp_path, capsys):
         assert cli.main([*base, *extra]) == 2, extra
         assert match in capsys.readouterr().err
         assert not (tmp_path / "t").exists() and not ray.is_initialized()
+
+
+def test_a_closed_pipe_stops_the_command_quietly(tmp_path):
+    """`htssac sweep --dry-run ... | head`: the reader has gone. The command stops with the
+    shell's status for a closed pipe, and says nothing: no traceback, no "Exception ignored"."""
+    from htssac import cli
+
+    args = [sys.executable, "-m", "htssac.cli", "sweep", "--algos", "sac", "--seeds", "0-3"]
+    args += ["--out", str(tmp_path / "s"), "--dry-run"]
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()  # gone before the command, still importing, writes its first line
+    err = proc.stderr.read().decode()
+    assert proc.wait() == cli.SIGPIPE_EXIT, err
+    assert err == ""
 
 
 def test_sweep_bad_cluster_address_is_one_error_line(tmp_path, capsys):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -16,6 +17,10 @@ COMMANDS: dict[str, str] = {
     "compare": "compare",
     "sweep": "sweep",
 }
+
+
+# what a shell reports for a command that a closed pipe stopped (128 + SIGPIPE)
+SIGPIPE_EXIT = 141
 
 
 class CommandError(Exception):
@@ -51,6 +56,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``htssac`` console script."""
+    try:
+        try:
+            return _dispatch(argv)
+        finally:
+            sys.stdout.flush()  # buffered output meets a closed pipe here, not at exit
+    except BrokenPipeError:
+        # `htssac ... | head`: the reader has gone. Stop quietly, as Unix tools do, and
+        # point stdout at /dev/null so that Python's own flush at exit cannot fail again.
+        _discard_stdout()
+        return SIGPIPE_EXIT
+
+
+def _dispatch(argv: Sequence[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
@@ -61,6 +79,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (CommandError, ValueError, FileNotFoundError, FileExistsError) as exc:
         print(f"htssac {args.command}: error: {exc}", file=sys.stderr)
         return 2
+
+
+def _discard_stdout() -> None:
+    try:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    except (OSError, ValueError):  # stdout is not a file (captured, closed): nothing to do
+        pass
 
 
 if __name__ == "__main__":
