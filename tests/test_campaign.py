@@ -158,6 +158,7 @@ def test_the_sweep_command_takes_a_campaign_a_run_at_a_time(tmp_path, capsys):
         ("grouped-encoder", 2),
         ("grouped-encoder-150k", 3),
         ("flat-encoder", 3),
+        ("vz-penalty", 2),
     ],
 )
 def test_the_shipped_campaigns_load(name, runs):

@@ -182,6 +182,17 @@ def test_tilt_penalty_subtracts_the_squared_roll_and_pitch_of_each_step() -> Non
             LaikagoEnv(tilt_penalty=bad)
 
 
+def test_vz_penalty_subtracts_the_squared_vertical_velocity_of_each_step() -> None:
+    acts = [trot(0.01 * t) for t in range(150)]
+    free, damped, _ = run_beside_default(acts, vz_penalty=0.5)
+    vz = np.array([info["base_velocity"][2] for info in damped["info"][1:]])
+    assert (np.abs(vz) > 1e-3).any()
+    assert np.allclose(damped["rew"], np.asarray(free["rew"]) - 0.5 * vz**2, atol=1e-12)
+    for bad in (-1.0, float("nan")):
+        with pytest.raises(ValueError, match="vz_penalty"):
+            LaikagoEnv(vz_penalty=bad)
+
+
 def test_energy_reward_penalises_larger_torques() -> None:
     acts = [trot(0.01 * t) for t in range(150)]
     totals = {}

@@ -23,7 +23,10 @@ Conventions (DESIGN.md "Laikago environment"):
   ``alive_bonus`` per step and ``fall_penalty`` on a fall (both 0 by default),
   ``tilt_penalty`` (0 by default): ``tilt_penalty·(roll² + pitch²)`` of the base after the
   step is subtracted every step, a dense signal against the tilt that the fall rule ends
-  a run at, and
+  a run at,
+  ``vz_penalty`` (0 by default): ``vz_penalty·v_z²`` of the base's vertical velocity
+  after the step is subtracted every step, a dense signal against bounding and sinking,
+  and
   ``max_rewarded_speed`` (m/s, off by default): the rewarded Δx of a step is at most
   ``max_rewarded_speed·control_dt``, so running faster than it earns nothing more
   (backward motion is never capped).
@@ -112,7 +115,7 @@ class LaikagoEnv(gym.Env):
     ``kp`` (60), ``kd`` (1), ``sensor_noise`` (True/False or a scale factor),
     ``noise_std`` (overrides of :data:`NOISE_STD`), ``reward`` (dx|dx_energy), ``w_v`` (1),
     ``w_e`` (0.005), ``alive_bonus`` (0), ``fall_penalty`` (0), ``tilt_penalty`` (0, per
-    rad²), ``max_rewarded_speed``
+    rad²), ``vz_penalty`` (0, per (m/s)²), ``max_rewarded_speed``
     (None: off; else m/s), ``episode_steps`` (1000),
     ``action_scale`` (radians of SDK angle per unit action for abduction/hip/knee, the
     robot's default: Laikago 0.4/0.8/0.8), ``action_filter_hz`` (None: off; else the
@@ -147,6 +150,7 @@ class LaikagoEnv(gym.Env):
         alive_bonus: float = 0.0,
         fall_penalty: float = 0.0,
         tilt_penalty: float = 0.0,
+        vz_penalty: float = 0.0,
         max_rewarded_speed: float | None = None,
         episode_steps: int = 1000,
         action_scale: tuple[float, float, float] | None = None,
@@ -235,6 +239,7 @@ class LaikagoEnv(gym.Env):
         self.alive_bonus = number("alive_bonus", alive_bonus)
         self.fall_penalty = number("fall_penalty", fall_penalty, 0.0)
         self.tilt_penalty = number("tilt_penalty", tilt_penalty, 0.0)
+        self.vz_penalty = number("vz_penalty", vz_penalty, 0.0)
         if max_rewarded_speed is not None:
             max_rewarded_speed = number("max_rewarded_speed", max_rewarded_speed, 0.0, strict=True)
         self.max_rewarded_speed = max_rewarded_speed
@@ -471,6 +476,9 @@ class LaikagoEnv(gym.Env):
         if self.tilt_penalty:
             roll, pitch = info["rpy"][0], info["rpy"][1]
             reward -= self.tilt_penalty * (roll * roll + pitch * pitch)
+        if self.vz_penalty:
+            vz = info["base_velocity"][2]
+            reward -= self.vz_penalty * vz * vz
         terminated = bool(info["fell"])
         if terminated:
             reward -= self.fall_penalty
