@@ -237,6 +237,10 @@ def test_report_says_whether_each_method_walks_and_how_soon(tmp_path):
     walking = {row["method"]: row for row in data["walking"]}
     assert walking["HTS-SAC"]["walks"] is True
     assert walking["HTS-SAC"]["flat_fall_rate"] == pytest.approx(0.2)
+    # over seeds 0.1 and 0.3: 0.2 ± t(0.9; 1 df) · 0.1 = 0.2 ± 0.308, clipped at 0
+    assert walking["HTS-SAC"]["flat_fall_rate_ci80_low"] == 0.0
+    assert walking["HTS-SAC"]["flat_fall_rate_ci80_high"] == pytest.approx(0.508, abs=1e-3)
+    assert math.isnan(walking["TD3"]["flat_fall_rate_ci80_low"])  # one seed: no interval
     assert walking["HTS-SAC"]["runs_walked_in_training"] == 2
     assert walking["HTS-SAC"]["walk_step_median"] == 450
     assert walking["HTS-SAC"]["walk_min_median"] == pytest.approx(9.0 / 60)
@@ -247,8 +251,9 @@ def test_report_says_whether_each_method_walks_and_how_soon(tmp_path):
     assert walking["PPO"]["walks"] is None
     assert math.isnan(walking["PPO"]["walk_step_median"])
     md = (tmp_path / "report" / "report.md").read_text()
-    assert "| HTS-SAC | 2 | 0.500 | 0.20 | yes | 2 of 2 | 450 | 0.1 |" in md
-    assert "| PPO | 0 | – | – | – | 0 of 0 | – | – |" in md
+    assert "| HTS-SAC | 2 | 0.500 | 0.20 | [0.00, 0.51] | yes | 2 of 2 | 450 | 0.1 |" in md
+    assert "| TD3 | 1 | 0.390 | 0.00 | – | no |" in md
+    assert "| PPO | 0 | – | – | – | – | 0 of 0 | – | – |" in md
     with open(tmp_path / "report" / "walking.csv", newline="") as fh:
         assert [row["method"] for row in csv.DictReader(fh)] == ["HTS-SAC", "SAC", "TD3", "PPO"]
 

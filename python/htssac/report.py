@@ -762,7 +762,9 @@ def compare_runs(
         md.append("\n![learning to walk](walking_curves.png)\n")
     md.append(
         f"\nA method walks when the mean flat speed of its seeds evaluated on flat is ≥ "
-        f"{walk_speed} m/s and their mean flat fall rate ≤ {max_fall:.0%}. Time to walk: "
+        f"{walk_speed} m/s and their mean flat fall rate ≤ {max_fall:.0%}; the fall rate's "
+        "80% interval is Student's t over seeds, clipped to [0, 1]: an interval that holds "
+        f"{max_fall:.0%} leaves the verdict to more seeds or runs. Time to walk: "
         "the training step and wall time (summed over a run's sessions, each on its own "
         "machine) of a run's first training evaluation with a walking run (the full "
         f"{EVAL_STEPS}-step run without a fall at ≥ {walk_speed} m/s), median over the runs "
@@ -891,13 +893,20 @@ def _walking_rows(groups: Mapping[str, list[RunInfo]]) -> list[dict[str, Any]]:
     """Per method: flat speed and fall rate, means over its seeds evaluated on flat;
     whether it walks (:func:`htssac.evaluation.method_walks`; ``None`` without a flat
     evaluation); how many of its :meth:`RunInfo.timed` runs walked in a training
-    evaluation, and their median time to walk."""
+    evaluation, and their median time to walk.  The fall rate's 80% interval is over
+    seeds (Student's t, clipped to [0, 1]; NaN with fewer than two seeds): how near the
+    verdict is to its limit."""
     from .evaluation import method_walks
 
     rows = []
     for label, rs in groups.items():
         speed, _, n_speed = mean_std(r.eval_value("flat", "speed_mean") for r in rs)
-        fall, _, n_fall = mean_std(r.eval_value("flat", "fall_rate") for r in rs)
+        falls = [f for f in (r.eval_value("flat", "fall_rate") for r in rs) if math.isfinite(f)]
+        fall, _, n_fall = mean_std(falls)
+        low = high = math.nan
+        if n_fall >= 2:
+            half = float(mean_ci80(np.array(falls))[1])
+            low, high = max(0.0, fall - half), min(1.0, fall + half)
         firsts = np.array([w for w in (r.first_walk() for r in rs) if w is not None])
         rows.append(
             {
@@ -906,6 +915,8 @@ def _walking_rows(groups: Mapping[str, list[RunInfo]]) -> list[dict[str, Any]]:
                 "flat_n": min(n_speed, n_fall),
                 "flat_speed": speed,
                 "flat_fall_rate": fall,
+                "flat_fall_rate_ci80_low": low,
+                "flat_fall_rate_ci80_high": high,
                 "walks": method_walks(speed, fall) if n_speed and n_fall else None,
                 "timed_runs": sum(r.timed() for r in rs),
                 "runs_walked_in_training": len(firsts),
@@ -928,6 +939,11 @@ def _walking_table(rows: Sequence[Mapping[str, Any]]) -> str:
             "seeds on flat": row["flat_n"],
             "flat speed (m/s)": shown(row["flat_speed"], 3),
             "flat fall rate": shown(row["flat_fall_rate"], 2),
+            "fall rate, 80% interval": (
+                f"[{row['flat_fall_rate_ci80_low']:.2f}, {row['flat_fall_rate_ci80_high']:.2f}]"
+                if math.isfinite(row["flat_fall_rate_ci80_low"])
+                else "–"
+            ),
             "walks": {True: "yes", False: "no", None: "–"}[row["walks"]],
             "walked in training": f"{row['runs_walked_in_training']} of {row['timed_runs']}",
             "time to walk (steps)": shown(row["walk_step_median"], 0),
