@@ -138,6 +138,8 @@ def test_the_sweep_command_takes_a_campaign_a_run_at_a_time(tmp_path, capsys):
         "sac-flat-s0-h16": "later",
     }
     assert [p.name for p in (store / "runs").iterdir()] == ["sac-flat-s0"]
+    (session,) = json.loads((store / "runs" / "sac-flat-s0" / "machines.json").read_text())
+    assert session["step"] == 0 and session["cpu"]  # where its minutes were spent, kept
     assert json.loads((store / "runs" / "sac-flat-s0" / "config.json").read_text())["gamma"] == 0.98
     assert "sac-flat-s0" in (store / "report" / "report.md").read_text()
 

@@ -18,6 +18,7 @@ import pytest
 from htssac.cli import main
 from htssac.layout import HistoryLayout
 from htssac.training import METRIC_COLUMNS, TrainConfig, load_policy, train
+from htssac.training.run_folder import read_machines
 
 PENDULUM = ("obs0", "obs1", "obs2")
 ROOT = Path(__file__).resolve().parents[1]
@@ -461,6 +462,15 @@ def test_kill_and_resume_loses_and_duplicates_nothing(tmp_path):
     assert main(["train", "--resume", str(run), "--no-progress"]) == 0
     final = json.loads(status.read_text())
     assert final == {"state": "finished", "step": 3000, "total_steps": 3000}
+    # one machines.json entry per session: the first from step 0, the resumed one from
+    # the checkpoint it loaded, each with the machine it ran on
+    first, resumed = read_machines(run)
+    assert first["step"] == 0 and 0 < resumed["step"] <= killed_at["step"]
+    assert first["started"] <= resumed["started"]
+    for session in (first, resumed):
+        assert session["cpu"] and session["logical_cpus"] == os.cpu_count()
+        assert session["torch_threads"] == 1 and session["device"] == "cpu"
+        assert session["torch"] and session["python"]
     with np.load(run / "replay.npz", allow_pickle=False) as d:
         assert len(d["obs"]) == 3000
         np.testing.assert_array_equal(d["index"], np.arange(3000))  # no gap, no duplicate

@@ -3,8 +3,9 @@
 A machine here may be replaced between working days, taking its run folders (and their
 checkpoints) with it.  A store keeps what outlives it::
 
-    STORE/runs/<run>/   config.json, layout.json, metrics.csv, run.json, eval/*.csv|json|md,
-                        eval/<terrain>/trace_ep0.npz, status.json (RESULT_FILES)
+    STORE/runs/<run>/   config.json, layout.json, metrics.csv, run.json, machines.json,
+                        eval/*.csv|json|md, eval/<terrain>/trace_ep0.npz, status.json
+                        (RESULT_FILES)
     STORE/report/       htssac compare's report, rebuilt from STORE/runs/
 
 The rule, one place:

@@ -80,7 +80,8 @@ def best_key(row: dict) -> tuple[float, float, float] | None:
 class RunSetup:
     """What the trainer hands a loop: the validated config, the run folder, the
     history-wrapped environments, the layout and channel names, the device, whether it
-    resumes, ``begin`` (writes the run's files) and the checkpoint's ``meta``."""
+    resumes, ``begin`` (writes the run's files, given the step it trains from) and the
+    checkpoint's ``meta``."""
 
     config: TrainConfig
     out_dir: Path
@@ -90,7 +91,7 @@ class RunSetup:
     names: tuple[str, ...]
     device: torch.device
     resume: bool
-    begin: Callable[[], None]
+    begin: Callable[[int], None]
     meta: dict[str, Any]
 
 
@@ -130,7 +131,7 @@ class Epochs:
             self.wall0, rows = float(state["wall_time_s"]), state["metrics"]
             self.recent = deque(state["recent_returns"], maxlen=20)
         self.best: dict[str, Any] | None = state.get("best") if state else None
-        setup.begin()
+        setup.begin(self.step)
         save_best_checkpoint(out_dir, self.best)  # best.pt follows the checkpoint
         if eval_env is not None:
             rng = state.get("eval_env_rng") if state else None

@@ -1,9 +1,13 @@
-"""The machine a run trains on: torch device, thread count and the allocator setting."""
+"""The machine a run trains on: torch device, thread count, the allocator setting, and
+the description of it that a run folder keeps."""
 
 from __future__ import annotations
 
 import ctypes
+import os
 import platform
+from importlib import metadata
+from typing import Any
 
 import torch
 
@@ -56,3 +60,45 @@ def keep_freed_memory() -> bool:
             mallopt(m_trim_threshold, 128 << 20)
         )
     return _MALLOC_TUNED
+
+
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo`` on Linux, else what ``platform`` knows)."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown"
+
+
+def describe_machine(device: torch.device) -> dict[str, Any]:
+    """What a run's wall times depend on: the CPU and how many of it, torch's threads,
+    the device (and GPU), and the versions of the libraries that do the work.  The same
+    commit runs 3x slower on one 2-vCPU machine than another, so a run's minutes mean
+    little without it."""
+
+    def version(package: str) -> str | None:
+        try:
+            return metadata.version(package)
+        except metadata.PackageNotFoundError:
+            return None
+
+    from htssac import __version__ as htssac_version
+
+    gpu = torch.cuda.get_device_name(device) if device.type == "cuda" else None
+    return {
+        "cpu": cpu_model(),
+        "logical_cpus": os.cpu_count(),
+        "torch_threads": torch.get_num_threads(),
+        "device": str(device),
+        "gpu": gpu,
+        "os": platform.platform(),
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "numpy": version("numpy"),
+        "pybullet": version("pybullet"),
+        "htssac": htssac_version,  # the code that runs, not what pip installed
+    }

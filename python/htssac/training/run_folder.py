@@ -43,6 +43,7 @@ EVAL_DIR = "eval"
 EVAL_FILE = "eval.json"  # under EVAL_DIR: htssac evaluate's settings and results
 LOCK_FILE = ".lock"
 RUN_SPEC_FILE = "run.json"
+MACHINES_FILE = "machines.json"  # one entry per training session: where and on what
 
 
 def trace_file(episode: int) -> str:
@@ -51,7 +52,7 @@ def trace_file(episode: int) -> str:
 
 
 RESULT_FILES = (
-    CONFIG_FILE, LAYOUT_FILE, METRICS_FILE, RUN_SPEC_FILE,
+    CONFIG_FILE, LAYOUT_FILE, METRICS_FILE, RUN_SPEC_FILE, MACHINES_FILE,
     f"{EVAL_DIR}/*.csv", f"{EVAL_DIR}/*.json", f"{EVAL_DIR}/*.md", f"{EVAL_DIR}/*/{trace_file(0)}",
     STATUS_FILE,
 )  # fmt: skip
@@ -130,6 +131,26 @@ def last_step(run_dir: Path) -> int:
         return int(read_status(run_dir)["step"])
     except (KeyError, TypeError, ValueError):
         return 0
+
+
+# ----- machines -------------------------------------------------------------------------------
+def read_machines(run_dir: Path) -> list[dict[str, Any]]:
+    """The run's training sessions (``machines.json``), ``[]`` when there is none."""
+    try:
+        machines = json.loads((Path(run_dir) / MACHINES_FILE).read_text())
+    except (OSError, ValueError):
+        return []
+    return [m for m in machines if isinstance(m, dict)] if isinstance(machines, list) else []
+
+
+def record_machine(run_dir: Path, step: int, machine: Mapping[str, Any], resume: bool) -> None:
+    """Add the session that starts (or resumes) training at ``step`` on ``machine``
+    (:func:`htssac.training.machine.describe_machine`) to ``machines.json``, with its
+    start time (UTC).  A fresh start begins a new list."""
+    started = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+    sessions = read_machines(run_dir) if resume else []
+    sessions.append({"step": int(step), "started": started, **machine})
+    atomic_write_json(Path(run_dir) / MACHINES_FILE, sessions)
 
 
 # ----- lock -----------------------------------------------------------------------------------

@@ -18,7 +18,7 @@ from .config import TrainConfig
 from .environment import make_env
 from .epochs import RunSetup
 from .factory import resolve_layout
-from .machine import keep_freed_memory, resolve_device, set_threads
+from .machine import describe_machine, keep_freed_memory, resolve_device, set_threads
 from .off_policy import train_off_policy
 from .on_policy import train_ppo
 from .run_folder import (
@@ -29,6 +29,7 @@ from .run_folder import (
     RunFolderLock,
     last_step,
     prepare_run,
+    record_machine,
     write_status,
 )
 
@@ -73,9 +74,10 @@ def _train_locked(config: TrainConfig, out_dir: Path, resume: bool, lock: RunFol
         env = HistoryWrapper(raw_env, layout)
         started = False
 
-        def begin() -> None:
-            """Write the run's files: called by the loop once it is sure to train (on
-            resume after the checkpoint has loaded), so a refused resume changes nothing."""
+        def begin(step: int) -> None:
+            """Write the run's files: called by the loop once it is sure to train from
+            ``step`` (on resume after the checkpoint has loaded), so a refused resume
+            changes nothing."""
             nonlocal started
             out_dir.mkdir(parents=True, exist_ok=True)
             lock.acquire()
@@ -84,6 +86,7 @@ def _train_locked(config: TrainConfig, out_dir: Path, resume: bool, lock: RunFol
             (out_dir / CHECKPOINT_DIR).mkdir(exist_ok=True)
             config.to_json(out_dir / CONFIG_FILE)
             layout.to_json(out_dir / LAYOUT_FILE)
+            record_machine(out_dir, step, describe_machine(device), resume)
             started = True
 
         if config.eval_episodes and config.eval_steps:
