@@ -11,7 +11,7 @@ import pytest
 
 from htssac.evaluation import Trace
 from htssac.fileio import atomic_write_bytes, atomic_write_csv, atomic_write_json
-from htssac.report import algo_label, compare_runs, mean_ci80, read_run
+from htssac.report import algo_label, compare_runs, machines_label, mean_ci80, read_run
 
 TERRAINS = ("flat", "slope", "stairs", "rough")
 
@@ -365,3 +365,21 @@ def test_report_gives_peak_tilt_per_terrain_where_evaluated(tmp_path):
     assert "| HTS-SAC | 0.50 ± 0.00 |" in md
     with open(tmp_path / "report" / "peak_pitch.csv", newline="") as fh:
         assert float(next(csv.DictReader(fh))["rough_mean"]) == pytest.approx(0.5)
+
+
+def test_the_runs_table_names_the_machines_each_run_trained_on(tmp_path):
+    moved = fake_run(tmp_path, "sac", 0, 900, 0.4)
+    xeon = {"cpu": "Intel Xeon @ 2.00GHz", "logical_cpus": 2, "gpu": None}
+    epyc = {"cpu": "AMD EPYC", "logical_cpus": 2, "gpu": None}
+    sessions = [{"step": 0, **xeon}, {"step": 500, **epyc}, {"step": 800, **epyc}]
+    atomic_write_json(moved / "machines.json", sessions)
+    older = fake_run(tmp_path, "sac", 1, 900, 0.4)  # trained before machines were recorded
+    compare_runs([moved, older], tmp_path / "report")
+    with (tmp_path / "report" / "runs.csv").open() as fh:
+        trained_on = {r["run"]: r["trained on"] for r in csv.DictReader(fh)}
+    assert trained_on == {
+        "sac-flat-s0": "Intel Xeon @ 2.00GHz, 2 CPUs + AMD EPYC, 2 CPUs (2 sessions)",
+        "sac-flat-s1": "–",
+    }
+    gpu = {"cpu": "AMD EPYC", "logical_cpus": 16, "gpu": "NVIDIA H100"}
+    assert machines_label([gpu]) == "NVIDIA H100 (AMD EPYC, 16 CPUs)"

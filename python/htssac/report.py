@@ -36,6 +36,7 @@ from .training.run_folder import (
     RUN_SPEC_FILE,
     STATUS_FILE,
     evaluated_checkpoint,
+    read_machines,
     trace_file,
 )
 
@@ -111,6 +112,7 @@ class RunInfo:
     tag: str = ""  # a sweep's variant (run.json), e.g. "h512"
     evaluated: str = "–"  # the checkpoint eval/ evaluated, e.g. "best (step 120000)"
     train_eval_steps: int | None = None  # control steps of each training-time evaluation run
+    trained_on: str = "–"  # the machines of its training sessions (machines.json)
 
     @property
     def label(self) -> str:
@@ -222,6 +224,24 @@ def read_run(path: str | os.PathLike[str]) -> RunInfo:
         tag=str(spec.get("tag") or ""),
         evaluated=_evaluated(_read_json(path / EVAL_DIR / EVAL_FILE)),
         train_eval_steps=_whole(config.get("eval_steps"), "eval_steps", config_file),
+        trained_on=machines_label(read_machines(path)),
+    )
+
+
+def machines_label(sessions: Sequence[Mapping[str, Any]]) -> str:
+    """Where a run was trained, from its ``machines.json`` sessions: each distinct
+    machine once, in order, with how many sessions ran on it, e.g. ``"AMD EPYC, 2 CPUs
+    (2 sessions) + Intel Xeon @ 2.00GHz, 2 CPUs"``; ``"–"`` for a run that recorded none
+    (trained before machines were recorded)."""
+    counts: dict[str, int] = {}
+    for session in sessions:
+        machine = f"{session.get('cpu') or 'unknown CPU'}, {session.get('logical_cpus')} CPUs"
+        if session.get("gpu"):
+            machine = f"{session['gpu']} ({machine})"
+        counts[machine] = counts.get(machine, 0) + 1
+    return (
+        " + ".join(machine + (f" ({n} sessions)" if n > 1 else "") for machine, n in counts.items())
+        or "–"
     )
 
 
@@ -600,6 +620,7 @@ def compare_runs(
                 "steps": run.step if run.step is not None else "–",
                 "final return": run.final_return(),
                 "wall time (s)": run.wall_time_s(),
+                "trained on": run.trained_on,
                 "evaluated on": ",".join(r.get("terrain", "") for r in run.eval_rows) or "–",
                 "policy evaluated": run.evaluated,
                 "path": str(run.path),
@@ -736,6 +757,11 @@ def compare_runs(
     )
     md.append("## Runs\n")
     md.append(markdown_table(run_rows, [c for c in run_cols if c != "path"]))
+    md.append(
+        "\nWall time is summed over a run's training sessions; `trained on` names their "
+        "machines (`–`: not recorded), since one 2-CPU machine can run the same steps 3x "
+        "slower than another.\n"
+    )
     md.append("\nFolders: " + ", ".join(f"`{r.path}`" for r in runs) + "\n")
     failed = [r for r in runs if r.state == "failed"]
     if failed:
