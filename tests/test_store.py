@@ -106,6 +106,18 @@ def test_a_stored_run_must_match_the_campaign_settings(tmp_path):
         store.check_matches("r", _config(), {"steps": 20, "episodes": 2})
 
 
+def test_a_setting_added_after_a_run_was_stored_matches_at_its_default(tmp_path):
+    store = ResultsStore(tmp_path / "store")
+    store.publish("r", _fake_run(tmp_path / "work" / "r"))
+    config_file = store.run_path("r") / "config.json"
+    stored = json.loads(config_file.read_text())
+    del stored["keep_epochs"]  # a run stored before the setting existed
+    config_file.write_text(json.dumps(stored))
+    store.check_matches("r", _config())
+    with pytest.raises(ValueError, match=r"other settings \(keep_epochs\)"):
+        store.check_matches("r", _config(keep_epochs=True))
+
+
 def test_a_campaign_of_two_tiny_runs_across_machines(tmp_path, monkeypatch):
     """Train two runs into a store; a fresh machine (empty run folder) trains nothing and
     needs no Ray; a half-written stored run is redone; the report is rebuilt from the

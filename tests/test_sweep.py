@@ -6,6 +6,7 @@ import csv
 import json
 import subprocess
 import sys
+from dataclasses import replace
 
 import pytest
 from tiny_configs import pendulum_config
@@ -176,6 +177,30 @@ def test_sweep_evaluates_laikago_runs(tmp_path):
     assert flat_only["counts"] == {"skipped": 1}
     with (out / "sac-flat-s0" / "eval" / "summary.csv").open() as fh:
         assert [r["terrain"] for r in csv.DictReader(fh)] == ["flat"]
+
+
+def test_sweep_confirms_before_it_evaluates_the_confirmed_checkpoint(tmp_path):
+    pytest.importorskip("pybullet")
+    from htssac.training import TrainConfig
+
+    base = TrainConfig(
+        total_steps=120, steps_per_epoch=60, hidden_sizes=(8, 8), batch_size=16, start_steps=60,
+        update_after=60, update_every=30, eval_episodes=1, eval_steps=10, save_replay=False,
+        progress=False,
+    )  # fmt: skip
+    confirmed = {"terrains": ["flat"], "steps": 10, "checkpoint": "confirmed"}
+    with pytest.raises(ValueError, match="keep_epochs = true; not so for sac-flat-s0"):
+        run_sweep(tmp_path / "no", plan_runs("sac", "0", "flat", base_config=base),
+                  evaluate=confirmed, log=None)  # fmt: skip
+    assert not (tmp_path / "no").exists()
+    specs = plan_runs("sac", "0", "flat", base_config=replace(base, keep_epochs=True))
+    out = tmp_path / "sweep"
+    res = run_sweep(out, specs, num_cpus=2, evaluate=confirmed, log=None)
+    assert res["counts"] == {"trained": 1}, res
+    run = out / "sac-flat-s0"
+    chosen = json.loads((run / "confirm.json").read_text())["chosen_step"]
+    meta = json.loads((run / "eval" / "eval.json").read_text())
+    assert meta["checkpoint"] == "confirmed" and meta["checkpoint_step"] == chosen
 
 
 def test_sweep_without_ray_says_how_to_install_it(tmp_path, capsys, monkeypatch):

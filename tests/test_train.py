@@ -598,6 +598,81 @@ def test_best_checkpoint_weights_are_that_epochs_policy(tmp_path):
     np.testing.assert_array_equal(load_policy(run, checkpoint="best")(obs), load_policy(run)(obs))
 
 
+def test_keep_epochs_keeps_each_evaluated_epochs_policy_and_follows_a_resume(tmp_path):
+    from htssac.training import load_epoch_policy
+    from htssac.training.run_folder import epoch_policy_file, kept_epoch_steps
+
+    run = tmp_path / "run"
+    train(quick(total_steps=400, steps_per_epoch=100, eval_episodes=2, keep_epochs=True), run)
+    assert kept_epoch_steps(run) == [100, 200, 300, 400]
+    obs = np.linspace(-1, 1, 3, dtype=np.float32)
+    best_step = int(_best_epoch(run)["step"])
+    kept_best = load_epoch_policy(run, best_step)
+    assert kept_best.step == best_step and kept_best.checkpoint == f"epoch {best_step}"
+    np.testing.assert_array_equal(kept_best(obs), load_policy(run, checkpoint="best")(obs))
+    np.testing.assert_array_equal(load_epoch_policy(run, 400)(obs), load_policy(run)(obs))
+    # an epoch after the checkpoint a resume starts from is rolled back, then trained again
+    epoch_policy_file(run, 500).write_bytes(b"from a rolled-back future")
+    epoch_policy_file(run, 900).write_bytes(b"from a rolled-back future")
+    train(quick(total_steps=600, steps_per_epoch=100, eval_episodes=2, keep_epochs=True), run,
+          resume=True)  # fmt: skip
+    assert kept_epoch_steps(run) == [100, 200, 300, 400, 500, 600]
+    assert load_epoch_policy(run, 500).step == 500
+    with pytest.raises(FileNotFoundError, match="kept no policy of the epoch at step 50 "):
+        load_epoch_policy(run, 50)
+
+
+def test_confirm_needs_kept_epochs_and_the_confirmed_checkpoint_a_confirm(tmp_path):
+    from htssac.confirm import confirm_run
+
+    run = tmp_path / "run"
+    train(quick(total_steps=200), run)  # keep_epochs is off by default
+    assert not (run / "checkpoints" / "epochs").exists()
+    with pytest.raises(ValueError, match="kept no epoch policies .*keep_epochs = true"):
+        confirm_run(run)
+    with pytest.raises(FileNotFoundError, match="no confirmed checkpoint.*htssac confirm"):
+        load_policy(run, checkpoint="confirmed")
+
+
+def test_confirm_scores_the_top_epochs_again_and_keeps_the_one_that_ranks_first(tmp_path):
+    from htssac.confirm import confirm_run, ranked_epochs
+    from htssac.envs import HistoryWrapper
+    from htssac.training.epochs import best_key
+
+    run = tmp_path / "run"
+    train(quick(total_steps=500, steps_per_epoch=100, eval_episodes=2, keep_epochs=True), run)
+    ranked = ranked_epochs(run)
+    rows = list(csv.DictReader(open(run / "metrics.csv")))
+    assert [r["step"] for r in ranked] == [
+        int(r["step"]) for r in sorted(rows, key=best_key, reverse=True)
+    ]
+    assert ranked[0]["step"] == int(_best_epoch(run)["step"])  # what best.pt picked
+
+    def pendulum(terrain, render):  # Pendulum has no terrain: the policy's own env
+        return HistoryWrapper(gym.make("Pendulum-v1"), load_policy(run).layout)
+
+    result = confirm_run(run, top=3, episodes=2, seed=7, steps=30, env_factory=pendulum, log=None)
+    candidates = result["candidates"]
+    assert [c["step"] for c in candidates] == [r["step"] for r in ranked[:3]]
+    assert [c["rank_in_training"] for c in candidates] == [1, 2, 3]
+    first = max(candidates, key=lambda c: best_key(c["validation"]))  # first of equals
+    assert result["chosen_step"] == first["step"]
+    assert json.loads((run / "confirm.json").read_text())["chosen_step"] == first["step"]
+    confirmed = load_policy(run, checkpoint="confirmed")
+    assert confirmed.step == first["step"]
+    # the validation is reproducible: the same seeds give the same scores
+    again = confirm_run(run, top=3, episodes=2, seed=7, steps=30, env_factory=pendulum, log=None)
+    returns = [c["validation"]["eval_return"] for c in candidates]
+    assert [c["validation"]["eval_return"] for c in again["candidates"]] == returns
+    for bad, match in (
+        (dict(top=0), "top"),
+        (dict(episodes=0), "episodes"),
+        (dict(seed=-1), "seed"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            confirm_run(run, env_factory=pendulum, log=None, **bad)
+
+
 def test_no_best_checkpoint_is_a_clear_error_and_a_stale_one_is_removed(tmp_path):
     run = tmp_path / "run"
     train(quick(total_steps=200, keep_best=False), run)

@@ -125,3 +125,30 @@ def test_cli_evaluates_the_best_checkpoint(tmp_path):
     assert main([*args, "--steps", "20", "--out", str(out)]) == 0
     meta = json.loads((out / "eval.json").read_text())
     assert meta["checkpoint"] == "best" and meta["checkpoint_step"] == int(best["step"])
+
+
+def test_cli_confirms_among_the_best_epochs_and_evaluates_the_confirmed_one(tmp_path):
+    from htssac.cli import main
+    from htssac.confirm import ranked_epochs
+
+    cfg = TrainConfig(
+        terrain="flat", env_options=ENV_OPTIONS, total_steps=300, steps_per_epoch=100,
+        start_steps=100, update_after=100, update_every=50, batch_size=32,
+        hidden_sizes=(32, 32), replay_size=1000, eval_episodes=2, eval_steps=40,
+        save_replay=False, progress=False, keep_epochs=True,
+    )  # fmt: skip
+    run = tmp_path / "run"
+    train(cfg, run)
+    top2 = [r["step"] for r in ranked_epochs(run)[:2]]
+    confirm = ["confirm", str(run), "--top", "2", "--episodes", "2", "--steps", "20"]
+    assert main(confirm) == 0
+    result = json.loads((run / "confirm.json").read_text())
+    assert [c["step"] for c in result["candidates"]] == top2 and result["chosen_step"] in top2
+    assert result["terrain"] == "flat" and result["seed"] == 100_000
+    out = tmp_path / "ev"
+    args = ["evaluate", str(run), "--checkpoint", "confirmed", "--terrains", "flat"]
+    assert main([*args, "--steps", "20", "--out", str(out)]) == 0
+    meta = json.loads((out / "eval.json").read_text())
+    assert meta["checkpoint"] == "confirmed" and meta["checkpoint_step"] == result["chosen_step"]
+    # bad input: one readable line, exit 2
+    assert main(["confirm", str(run), "--top", "0"]) == 2

@@ -11,7 +11,8 @@ session (``--max-runs``)::
     eval_terrains = "all"                     # each finished run is evaluated here
     eval_episodes = 10
     eval_steps = 1000
-    eval_checkpoint = "best"                  # or "latest" (the default)
+    eval_checkpoint = "best"                  # or "latest" (the default), or "confirmed"
+                                              # (htssac confirm; needs keep_epochs = true)
 
     [set]                                     # config overrides for every group
     env_options = { w_v = 100.0 }             # env_options merge key by key

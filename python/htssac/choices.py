@@ -19,5 +19,6 @@ ENCODERS: tuple[str, ...] = ("flat", "grouped")
 PRECISIONS: tuple[str, ...] = ("fp32", "bf16")
 """Precisions of the off-policy updates (``bf16``: autocast products)."""
 
-CHECKPOINT_CHOICES: tuple[str, ...] = ("latest", "best")
-"""The checkpoints a policy loads from: the last one, or the best evaluated epoch's."""
+CHECKPOINT_CHOICES: tuple[str, ...] = ("latest", "best", "confirmed")
+"""The checkpoints a policy loads from: the last one, the best evaluated epoch's, or the
+epoch that ``htssac confirm`` chose on validation runs."""

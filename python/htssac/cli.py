@@ -13,6 +13,7 @@ COMMANDS: dict[str, str] = {
     "train": "train",
     "pipeline": "pipeline",
     "select": "select",
+    "confirm": "confirm",
     "evaluate": "evaluate",
     "compare": "compare",
     "sweep": "sweep",

@@ -157,6 +157,9 @@ def settings_differ(
     except (OSError, ValueError) as exc:
         raise ValueError(f"run {path} has no readable {CONFIG_FILE}: {exc}") from None
     wanted = config.to_dict()
+    # a setting added after the run was stored is missing from its file: the run had the
+    # setting's default, which is what the code did before it could be set
+    stored = {**{k: v for k, v in type(config)().to_dict().items() if k not in stored}, **stored}
     differ = sorted(
         key
         for key in set(stored) | set(wanted)

@@ -201,7 +201,8 @@ def execute_run(
 
     ``evaluate`` (:func:`htssac.evaluation.evaluation_settings`, e.g.
     ``{"terrains": ["flat"], "steps": 1000, "episodes": 1, "checkpoint": "latest"}``) evaluates the trained run into ``eval/``
-    unless an evaluation is there already.
+    unless an evaluation is there already; the ``"confirmed"`` checkpoint is chosen first
+    (:func:`htssac.confirm.confirm_run`, its defaults).
     """
     from .pipeline import train_or_resume
 
@@ -228,6 +229,10 @@ def execute_run(
         from .evaluation import evaluate_run
 
         try:
+            if evaluate.get("checkpoint") == "confirmed":
+                from .confirm import confirm_run
+
+                confirm_run(run, log=None)  # the default validation (htssac.confirm)
             res = evaluate_run(run, log=None, **dict(evaluate))
             result["speed_all_terrains"] = res["speed_all_terrains"]
         except Exception as exc:  # the training is kept; the evaluation is reported
@@ -284,6 +289,13 @@ def run_sweep(
         from .evaluation import evaluation_settings
 
         evaluate = evaluation_settings(**evaluate)
+        if evaluate["checkpoint"] == "confirmed":
+            unkept = [s.name for s in specs if getattr(s.config, "keep_epochs", None) is False]
+            if unkept:
+                raise ValueError(
+                    "evaluating the confirmed checkpoint needs every run trained with "
+                    f"keep_epochs = true; not so for {', '.join(unkept)}"
+                )
     names = [s.name for s in specs]
     if len(set(names)) != len(names):
         raise ValueError("two runs of the sweep share a folder name")

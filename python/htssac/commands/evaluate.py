@@ -29,7 +29,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--checkpoint",
         choices=CHECKPOINT_CHOICES,
         default=EVAL_CHECKPOINT,
-        help="latest: the last checkpoint; best: the best evaluated epoch's (checkpoints/best.pt)",
+        help=(
+            "latest: the last checkpoint; best: the best evaluated epoch's (checkpoints/best.pt); "
+            "confirmed: the epoch htssac confirm chose (checkpoints/confirmed.pt)"
+        ),
     )
     parser.add_argument("--gif", action="store_true", help="also write a GIF of episode 0")
     parser.add_argument(

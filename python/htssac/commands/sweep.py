@@ -99,7 +99,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--eval-checkpoint",
         choices=CHECKPOINT_CHOICES,
         default=EVAL_CHECKPOINT,
-        help="the policy evaluated: the last checkpoint, or the best evaluated epoch's",
+        help=(
+            "the policy evaluated: the last checkpoint, the best evaluated epoch's, or the "
+            "epoch htssac confirm chooses among the best five (needs keep_epochs = true)"
+        ),
     )
     parser.add_argument(
         "--address",

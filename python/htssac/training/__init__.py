@@ -4,7 +4,8 @@ Public API::
 
     TrainConfig.from_toml(path).with_overrides({...})   # configuration
     train(config, out_dir, resume=False) -> dict         # one run (or its resumption)
-    load_policy(run_dir, device="cpu", checkpoint="latest") -> Policy   # or "best"
+    load_policy(run_dir, device="cpu", checkpoint="latest") -> Policy   # "best", "confirmed"
+    load_epoch_policy(run_dir, step, device="cpu") -> Policy   # a keep_epochs policy
 
 Modules, one concept each: :mod:`.config`, :mod:`.machine` (device, threads, allocator),
 :mod:`.environment`, :mod:`.factory` (layout and agent), :mod:`.run_folder` (file names,
@@ -23,7 +24,9 @@ from htssac.choices import ALGOS
 
 from .config import TrainConfig
 
-__all__ = ["ALGOS", "METRIC_COLUMNS", "Policy", "TrainConfig", "load_policy", "train"]
+__all__ = [
+    "ALGOS", "METRIC_COLUMNS", "Policy", "TrainConfig", "load_epoch_policy", "load_policy", "train",
+]  # fmt: skip
 
 
 def __getattr__(name: str) -> Any:
@@ -31,7 +34,7 @@ def __getattr__(name: str) -> Any:
         from .trainer import train
 
         return train
-    if name in ("Policy", "load_policy"):
+    if name in ("Policy", "load_policy", "load_epoch_policy"):
         from . import policy
 
         return getattr(policy, name)

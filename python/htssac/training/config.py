@@ -79,6 +79,9 @@ class TrainConfig:
     # keep checkpoints/best.pt: the policy of the epoch whose evaluation walked most often
     # (then fastest); one evaluation per checkpoint says little, so use eval_episodes > 1
     keep_best: bool = True
+    # keep every evaluated epoch's policy (checkpoints/epochs/, policy only, ~1 MB each),
+    # for htssac confirm to score the best few again on runs of their own
+    keep_epochs: bool = False
     checkpoint_every: int | None = None  # steps; default: steps_per_epoch
     save_replay: bool = True
     seed: int = 0

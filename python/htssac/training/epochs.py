@@ -4,7 +4,8 @@ Every ``steps_per_epoch`` steps an epoch ends with one row in the metrics (wall 
 steps/s, training return, the agent's statistics and the deterministic evaluation);
 every ``checkpoint_every`` steps (default: every epoch) the run is checkpointed.  With
 ``keep_best`` the policy of the best evaluated epoch so far (:func:`best_key`) rides in
-every checkpoint and is published as ``checkpoints/best.pt``, so a resume keeps it.  The
+every checkpoint and is published as ``checkpoints/best.pt``, so a resume keeps it; with
+``keep_epochs`` every evaluated epoch's policy is kept as well (for ``htssac confirm``).  The
 loops (:mod:`.off_policy`, :mod:`.on_policy`) only step, store and update.
 """
 
@@ -12,7 +13,7 @@ from __future__ import annotations
 
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -29,10 +30,12 @@ from .config import TrainConfig
 from .environment import EVAL_SEED_OFFSET, env_rng_state, start_env
 from .metrics import MetricsLog, run_summary
 from .run_folder import (
+    drop_epoch_policies_after,
     finished_at,
     latest_checkpoint,
     save_best_checkpoint,
     save_checkpoint,
+    save_epoch_policy,
     write_status,
 )
 
@@ -42,16 +45,22 @@ EVAL_KEYS = ("eval_return", "eval_speed", "eval_steps", "fell_rate", "walk_rate"
 def evaluate_epoch(
     act: Callable[[np.ndarray], Any], env: gym.Env | None, config: TrainConfig
 ) -> dict:
-    """Deterministic-policy runs of ``eval_steps`` on ``env`` (history-wrapped): mean return,
-    forward speed (m/s, over the full planned run, :func:`htssac.evaluation.rollout`),
-    steps survived, fall rate and walk rate (the share of runs that
-    :func:`htssac.evaluation.walks`)."""
+    """Deterministic-policy runs of ``eval_steps`` on ``env`` (history-wrapped), scored by
+    :func:`score_runs`."""
     if env is None or config.eval_episodes == 0 or config.eval_steps == 0:
         return dict.fromkeys(EVAL_KEYS, float("nan"))
-    runs = [
-        rollout(env, act, config.eval_steps, config.terrain).metrics()
-        for _ in range(config.eval_episodes)
-    ]
+    return score_runs(
+        [
+            rollout(env, act, config.eval_steps, config.terrain).metrics()
+            for _ in range(config.eval_episodes)
+        ]
+    )
+
+
+def score_runs(runs: Sequence[Mapping[str, Any]]) -> dict[str, float]:
+    """The :data:`EVAL_KEYS` of some evaluation runs (:meth:`htssac.evaluation.Trace.metrics`
+    rows): mean return, forward speed (m/s over the full planned run), steps survived,
+    fall rate and walk rate (the share of runs that :func:`htssac.evaluation.walks`)."""
     return {
         "eval_return": float(np.mean([r["return"] for r in runs])),
         "eval_speed": float(np.mean([r["speed"] for r in runs])),
@@ -133,6 +142,7 @@ class Epochs:
         self.best: dict[str, Any] | None = state.get("best") if state else None
         setup.begin(self.step)
         save_best_checkpoint(out_dir, self.best)  # best.pt follows the checkpoint
+        drop_epoch_policies_after(out_dir, self.step)  # and so do the kept epochs
         if eval_env is not None:
             rng = state.get("eval_env_rng") if state else None
             start_env(eval_env, config.seed + EVAL_SEED_OFFSET, rng)
@@ -207,17 +217,19 @@ class Epochs:
         act = lambda v: self.agent.act(v, deterministic=True)  # noqa: E731
         row.update(evaluate_epoch(act, self.eval_env, self.config))
         self.metrics.log(row)
+        snapshot = None
+        if self.config.keep_epochs and best_key(row) is not None:
+            snapshot = self._policy_snapshot(row)
+            save_epoch_policy(self.out_dir, snapshot)
         if self.config.keep_best:
-            self._keep_if_best(row)
+            self._keep_if_best(row, snapshot)
         self.epoch_returns = []
         self.t_epoch, self.step_epoch = time.perf_counter(), self.step
 
-    def _keep_if_best(self, row: dict) -> None:
-        key = best_key(row)
-        if key is None or (self.best is not None and key <= best_key(self.best)):
-            return
+    def _policy_snapshot(self, row: dict) -> dict[str, Any]:
+        """This epoch's policy with its ``best_key`` entries, loadable like a checkpoint."""
         actor = {k: v.detach().cpu().clone() for k, v in self.agent.actor.state_dict().items()}
-        self.best = {
+        return {
             "algo": self.config.algo,
             "step": self.step,
             "epoch": self.epoch,
@@ -225,6 +237,12 @@ class Epochs:
             "agent": {"modules": {"actor": actor}},  # what a policy_only load reads
             "meta": self.meta,
         }
+
+    def _keep_if_best(self, row: dict, snapshot: dict | None = None) -> None:
+        key = best_key(row)
+        if key is None or (self.best is not None and key <= best_key(self.best)):
+            return
+        self.best = snapshot or self._policy_snapshot(row)
         save_best_checkpoint(self.out_dir, self.best)
 
     def finish(self) -> dict:

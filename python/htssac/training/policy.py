@@ -13,7 +13,7 @@ from htssac.layout import HistoryLayout
 
 from . import checkpoint as ck
 from .config import TrainConfig
-from .run_folder import CONFIG_FILE, LAYOUT_FILE, checkpoint_file
+from .run_folder import CONFIG_FILE, LAYOUT_FILE, checkpoint_file, epoch_policy_file
 
 
 class Policy:
@@ -64,19 +64,47 @@ def load_policy(
     run_dir: str | os.PathLike[str], device: str = "cpu", checkpoint: str = "latest"
 ) -> Policy:
     """The deterministic policy of ``run_dir``'s ``checkpoint``: ``"latest"`` (the last
-    checkpoint) or ``"best"`` (the best evaluated epoch's, ``checkpoints/best.pt``)."""
-    from .factory import build_agent
-
+    checkpoint), ``"best"`` (the best evaluated epoch's, ``checkpoints/best.pt``) or
+    ``"confirmed"`` (the epoch ``htssac confirm`` chose, ``checkpoints/confirmed.pt``)."""
     run_dir = Path(run_dir)
-    if not (run_dir / CONFIG_FILE).is_file():
-        raise FileNotFoundError(f"not a run folder (no {CONFIG_FILE}): {run_dir}")
-    config = TrainConfig.from_json(run_dir / CONFIG_FILE)
+    _check_run_folder(run_dir)
     path = checkpoint_file(run_dir, checkpoint)
     if checkpoint == "best" and not path.is_file():
         raise FileNotFoundError(
             f"{run_dir} has no best checkpoint ({path.name}): it was trained without "
             "keep_best, or no epoch has been evaluated yet"
         )
+    if checkpoint == "confirmed" and not path.is_file():
+        raise FileNotFoundError(
+            f"{run_dir} has no confirmed checkpoint ({path.name}): run `htssac confirm "
+            f"{run_dir}` first (the run must have been trained with keep_epochs)"
+        )
+    return _load(run_dir, path, checkpoint, device)
+
+
+def load_epoch_policy(run_dir: str | os.PathLike[str], step: int, device: str = "cpu") -> Policy:
+    """The deterministic policy of the epoch that ended at ``step``, as ``keep_epochs``
+    kept it (``checkpoints/epochs/``)."""
+    run_dir = Path(run_dir)
+    _check_run_folder(run_dir)
+    path = epoch_policy_file(run_dir, step)
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"{run_dir} kept no policy of the epoch at step {step} ({path.name}); "
+            "runs keep every epoch's policy only when trained with keep_epochs"
+        )
+    return _load(run_dir, path, f"epoch {int(step)}", device)
+
+
+def _check_run_folder(run_dir: Path) -> None:
+    if not (run_dir / CONFIG_FILE).is_file():
+        raise FileNotFoundError(f"not a run folder (no {CONFIG_FILE}): {run_dir}")
+
+
+def _load(run_dir: Path, path: Path, checkpoint: str, device: str) -> Policy:
+    from .factory import build_agent
+
+    config = TrainConfig.from_json(run_dir / CONFIG_FILE)
     state = ck.load_torch(path, device)
     layout = HistoryLayout.from_json(run_dir / LAYOUT_FILE)
     meta = state["meta"]

@@ -7,6 +7,8 @@
     RUN/status.json    running|finished|failed    RUN/replay.npz    the buffer, at the end
     RUN/checkpoints/latest.pt (+ buffer-<step>.npz) the last checkpoint
     RUN/checkpoints/best.pt  the policy of the best evaluated epoch (``keep_best``)
+    RUN/checkpoints/epochs/policy-<step>.pt  every evaluated epoch's policy (``keep_epochs``)
+    RUN/checkpoints/confirmed.pt  the epoch ``htssac confirm`` chose; RUN/confirm.json why
     RUN/eval/          htssac evaluate's output   RUN/.lock         held while training
     RUN/run.json       a sweep's name for the run (algo, terrain, seed, tag)
 
@@ -38,7 +40,10 @@ TENSORBOARD_DIR = "tensorboard"
 CHECKPOINT_DIR = "checkpoints"
 LATEST = "latest.pt"
 BEST = "best.pt"
-CHECKPOINTS = dict(zip(CHECKPOINT_CHOICES, (LATEST, BEST), strict=True))
+CONFIRMED = "confirmed.pt"
+CHECKPOINTS = dict(zip(CHECKPOINT_CHOICES, (LATEST, BEST, CONFIRMED), strict=True))
+EPOCHS_DIR = "epochs"  # under CHECKPOINT_DIR: every evaluated epoch's policy (keep_epochs)
+CONFIRM_FILE = "confirm.json"  # htssac confirm's validation scores and choice
 EVAL_DIR = "eval"
 EVAL_FILE = "eval.json"  # under EVAL_DIR: htssac evaluate's settings and results
 LOCK_FILE = ".lock"
@@ -52,7 +57,7 @@ def trace_file(episode: int) -> str:
 
 
 RESULT_FILES = (
-    CONFIG_FILE, LAYOUT_FILE, METRICS_FILE, RUN_SPEC_FILE, MACHINES_FILE,
+    CONFIG_FILE, LAYOUT_FILE, METRICS_FILE, RUN_SPEC_FILE, MACHINES_FILE, CONFIRM_FILE,
     f"{EVAL_DIR}/*.csv", f"{EVAL_DIR}/*.json", f"{EVAL_DIR}/*.md", f"{EVAL_DIR}/*/{trace_file(0)}",
     STATUS_FILE,
 )  # fmt: skip
@@ -86,6 +91,29 @@ def checkpoint_file(run_dir: Path, which: str = "latest") -> Path:
     if which not in CHECKPOINTS:
         raise ValueError(f"unknown checkpoint {which!r}; expected one of {list(CHECKPOINTS)}")
     return Path(run_dir) / CHECKPOINT_DIR / CHECKPOINTS[which]
+
+
+def epoch_policy_file(run_dir: Path, step: int) -> Path:
+    """Where ``keep_epochs`` keeps the policy of the epoch that ended at ``step``."""
+    return Path(run_dir) / CHECKPOINT_DIR / EPOCHS_DIR / f"policy-{int(step):012d}.pt"
+
+
+def kept_epoch_steps(run_dir: Path) -> list[int]:
+    """The steps of the epochs whose policies the run kept (``keep_epochs``), ascending."""
+    folder = Path(run_dir) / CHECKPOINT_DIR / EPOCHS_DIR
+    steps = []
+    for path in folder.glob("policy-*.pt"):
+        digits = path.stem.removeprefix("policy-")
+        if digits.isdigit():
+            steps.append(int(digits))
+    return sorted(steps)
+
+
+def drop_epoch_policies_after(run_dir: Path, step: int) -> None:
+    """Remove the kept policies of epochs after ``step``: a resume from there rolls them
+    back, and they will be trained again."""
+    for later in (s for s in kept_epoch_steps(run_dir) if s > step):
+        epoch_policy_file(run_dir, later).unlink(missing_ok=True)
 
 
 def evaluated_checkpoint(eval_meta: Mapping[str, Any]) -> str:
@@ -300,6 +328,15 @@ def save_checkpoint(run_dir: Path, state: dict, buffer: Any = None) -> None:
     for p in old:  # only now is the previous buffer no longer referenced
         if p.name != state.get("buffer_file"):
             p.unlink(missing_ok=True)
+
+
+def save_epoch_policy(run_dir: Path, snapshot: dict) -> None:
+    """Keep one epoch's policy (``keep_epochs``) under :func:`epoch_policy_file`."""
+    from .checkpoint import save_torch
+
+    path = epoch_policy_file(run_dir, snapshot["step"])
+    path.parent.mkdir(parents=True, exist_ok=True)
+    save_torch(path, snapshot)
 
 
 def save_best_checkpoint(run_dir: Path, best: dict | None) -> None:
