@@ -634,43 +634,71 @@ def test_confirm_needs_kept_epochs_and_the_confirmed_checkpoint_a_confirm(tmp_pa
         load_policy(run, checkpoint="confirmed")
 
 
-def test_confirm_scores_the_top_epochs_again_and_keeps_the_one_that_ranks_first(tmp_path):
-    from htssac.confirm import confirm_run, ranked_epochs
-    from htssac.envs import HistoryWrapper
+def test_confirm_scores_the_top_epochs_again_and_keeps_the_one_that_ranks_first(
+    tmp_path, monkeypatch
+):
+    import htssac.confirm as confirm
     from htssac.training.epochs import best_key
 
     run = tmp_path / "run"
     train(quick(total_steps=500, steps_per_epoch=100, eval_episodes=2, keep_epochs=True), run)
-    ranked = ranked_epochs(run)
+    ranked = confirm.ranked_epochs(run)
     rows = list(csv.DictReader(open(run / "metrics.csv")))
     assert [r["step"] for r in ranked] == [
         int(r["step"]) for r in sorted(rows, key=best_key, reverse=True)
     ]
     assert ranked[0]["step"] == int(_best_epoch(run)["step"])  # what best.pt picked
+    first, second, third = (r["step"] for r in ranked[:3])
 
-    def pendulum(terrain, render):  # Pendulum has no terrain: the policy's own env
-        return HistoryWrapper(gym.make("Pendulum-v1"), load_policy(run).layout)
+    # validation runs with known outcomes: the first two epochs walk one run in two alike,
+    # the third walks every run
+    class Run:
+        def __init__(self, walked: bool):
+            self.walked = walked
 
-    result = confirm_run(run, top=3, episodes=2, seed=7, steps=30, env_factory=pendulum, log=None)
-    candidates = result["candidates"]
-    assert [c["step"] for c in candidates] == [r["step"] for r in ranked[:3]]
-    assert [c["rank_in_training"] for c in candidates] == [1, 2, 3]
-    first = max(candidates, key=lambda c: best_key(c["validation"]))  # first of equals
-    assert result["chosen_step"] == first["step"]
-    assert json.loads((run / "confirm.json").read_text())["chosen_step"] == first["step"]
-    confirmed = load_policy(run, checkpoint="confirmed")
-    assert confirmed.step == first["step"]
-    # the validation is reproducible: the same seeds give the same scores
-    again = confirm_run(run, top=3, episodes=2, seed=7, steps=30, env_factory=pendulum, log=None)
-    returns = [c["validation"]["eval_return"] for c in candidates]
-    assert [c["validation"]["eval_return"] for c in again["candidates"]] == returns
-    for bad, match in (
-        (dict(top=0), "top"),
-        (dict(episodes=0), "episodes"),
-        (dict(seed=-1), "seed"),
-    ):
+        def metrics(self):
+            survived = 30 if self.walked else 12
+            return {"return": 1.0, "speed": 0.5, "steps_survived": survived,
+                    "fell": not self.walked, "steps": 30}  # fmt: skip
+
+    def fake_rollout(env, policy, steps, terrain, episode, seed):
+        assert steps == 30 and seed == 7 + episode
+        return Run(policy.step == third or episode == 0)
+
+    class Env:
+        def close(self):
+            pass
+
+    monkeypatch.setattr(confirm, "rollout", fake_rollout)
+    kw = dict(episodes=2, seed=7, steps=30, env_factory=lambda terrain, render: Env(), log=None)
+    result = confirm.confirm_run(run, top=3, **kw)
+    assert [c["step"] for c in result["candidates"]] == [first, second, third]
+    assert [c["validation"]["walk_rate"] for c in result["candidates"]] == [0.5, 0.5, 1.0]
+    assert result["chosen_step"] == third and result["scored"] == 3  # validation reorders
+    assert json.loads((run / "confirm.json").read_text())["chosen_step"] == third
+    assert load_policy(run, checkpoint="confirmed").step == third
+    obs = np.linspace(-1, 1, 3, dtype=np.float32)
+    from htssac.training import load_epoch_policy
+
+    confirmed = load_policy(run, checkpoint="confirmed")(obs)
+    np.testing.assert_array_equal(confirmed, load_epoch_policy(run, third)(obs))
+    # equals on validation: the better-ranked in training wins
+    assert confirm.confirm_run(run, top=2, **kw)["chosen_step"] == first
+    assert confirm.confirm_run(run, top=50, **kw)["scored"] == len(ranked)
+    bad_input = (dict(top=0), "top"), (dict(episodes=0), "episodes"), (dict(seed=-1), "seed")
+    for bad, match in bad_input:
         with pytest.raises(ValueError, match=match):
-            confirm_run(run, env_factory=pendulum, log=None, **bad)
+            confirm.confirm_run(run, **{**kw, **bad})
+    # a resume trains on past the choice: the choice goes, the epochs before it stay
+    train(quick(total_steps=600, steps_per_epoch=100, eval_episodes=2, keep_epochs=True), run,
+          resume=True)  # fmt: skip
+    assert not (run / "confirm.json").exists()
+    with pytest.raises(FileNotFoundError, match="no confirmed checkpoint"):
+        load_policy(run, checkpoint="confirmed")
+    # a metrics file that is not one says where
+    (run / "metrics.csv").write_text("step,walk_rate\nten,0.5\n")
+    with pytest.raises(ValueError, match=r"metrics.csv, line 2: no integer step \('ten'\)"):
+        confirm.ranked_epochs(run)
 
 
 def test_no_best_checkpoint_is_a_clear_error_and_a_stale_one_is_removed(tmp_path):

@@ -127,7 +127,7 @@ def test_cli_evaluates_the_best_checkpoint(tmp_path):
     assert meta["checkpoint"] == "best" and meta["checkpoint_step"] == int(best["step"])
 
 
-def test_cli_confirms_among_the_best_epochs_and_evaluates_the_confirmed_one(tmp_path):
+def test_cli_confirms_among_the_best_epochs_and_evaluates_the_confirmed_one(tmp_path, capsys):
     from htssac.cli import main
     from htssac.confirm import ranked_epochs
 
@@ -152,3 +152,6 @@ def test_cli_confirms_among_the_best_epochs_and_evaluates_the_confirmed_one(tmp_
     assert meta["checkpoint"] == "confirmed" and meta["checkpoint_step"] == result["chosen_step"]
     # bad input: one readable line, exit 2
     assert main(["confirm", str(run), "--top", "0"]) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        "htssac confirm: error: top must be a positive integer, got 0"
+    )

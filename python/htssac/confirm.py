@@ -16,7 +16,6 @@ from __future__ import annotations
 import csv
 import math
 import os
-import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -24,7 +23,7 @@ from typing import Any
 
 from htssac.checks import integer, positive_int
 from htssac.evaluation import EVAL_STEPS, EnvFactory, default_env_factory, rollout
-from htssac.fileio import atomic_write_json
+from htssac.fileio import atomic_write_bytes, atomic_write_json
 from htssac.training.run_folder import (
     CHECKPOINT_DIR,
     CONFIRM_FILE,
@@ -32,6 +31,7 @@ from htssac.training.run_folder import (
     METRICS_FILE,
     checkpoint_file,
     epoch_policy_file,
+    in_use,
     kept_epoch_steps,
 )
 
@@ -70,6 +70,8 @@ def confirm_run(
     steps = positive_int("steps", steps)
     seed = integer("seed", seed, minimum=0)
     candidates = ranked_epochs(run)[:top]
+    if in_use(run):
+        raise ValueError(f"{run} is still training: confirm it once it has finished")
     t_start = time.perf_counter()
     scored = []
     for rank, row in enumerate(candidates, 1):
@@ -99,15 +101,15 @@ def confirm_run(
                 f"{score['fell_rate']:.2f}, {score['eval_speed']:.2f} m/s"
             )
     # max keeps the first of equals: the better-ranked in training
-    chosen = max(scored, key=lambda c: best_key(c["validation"]))
+    chosen = max(scored, key=lambda c: best_key(c["validation"]) or (-math.inf,) * 3)
     confirmed = checkpoint_file(run, "confirmed")
-    tmp = confirmed.with_name(confirmed.name + ".tmp")
-    shutil.copyfile(epoch_policy_file(run, chosen["step"]), tmp)
-    os.replace(tmp, confirmed)
+    (run / CONFIRM_FILE).unlink(missing_ok=True)  # no confirm.json that names another choice
+    atomic_write_bytes(confirmed, epoch_policy_file(run, chosen["step"]).read_bytes())
     result = {
         "chosen_step": chosen["step"],
         "terrain": terrain,
         "top": top,
+        "scored": len(scored),
         "episodes": episodes,
         "seed": seed,
         "steps": steps,
@@ -141,8 +143,13 @@ def ranked_epochs(run_dir: str | os.PathLike[str]) -> list[dict[str, Any]]:
     rows = []
     try:
         with open(run / METRICS_FILE, newline="") as fh:
-            for raw in csv.DictReader(fh):
-                row = {"step": int(raw["step"])}
+            for line, raw in enumerate(csv.DictReader(fh), 2):
+                try:
+                    row = {"step": int(raw["step"])}
+                except (KeyError, TypeError, ValueError):
+                    raise ValueError(
+                        f"{run / METRICS_FILE}, line {line}: no integer step ({raw.get('step')!r})"
+                    ) from None
                 row.update(
                     {k: _float(raw.get(k)) for k in ("walk_rate", "eval_speed", "eval_return")}
                 )

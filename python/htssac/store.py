@@ -4,7 +4,8 @@ A machine here may be replaced between working days, taking its run folders (and
 checkpoints) with it.  A store keeps what outlives it::
 
     STORE/runs/<run>/   config.json, layout.json, metrics.csv, run.json, machines.json,
-                        eval/*.csv|json|md, eval/<terrain>/trace_ep0.npz, status.json
+                        confirm.json, eval/*.csv|json|md, eval/<terrain>/trace_ep0.npz,
+                        status.json
                         (RESULT_FILES)
     STORE/report/       htssac compare's report, rebuilt from STORE/runs/
 
@@ -158,7 +159,8 @@ def settings_differ(
         raise ValueError(f"run {path} has no readable {CONFIG_FILE}: {exc}") from None
     wanted = config.to_dict()
     # a setting added after the run was stored is missing from its file: the run had the
-    # setting's default, which is what the code did before it could be set
+    # setting's default, which is what the code did before it could be set (a setting
+    # since removed stays in the file, and differs)
     stored = {**{k: v for k, v in type(config)().to_dict().items() if k not in stored}, **stored}
     differ = sorted(
         key

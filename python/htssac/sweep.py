@@ -202,7 +202,7 @@ def execute_run(
     ``evaluate`` (:func:`htssac.evaluation.evaluation_settings`, e.g.
     ``{"terrains": ["flat"], "steps": 1000, "episodes": 1, "checkpoint": "latest"}``) evaluates the trained run into ``eval/``
     unless an evaluation is there already; the ``"confirmed"`` checkpoint is chosen first
-    (:func:`htssac.confirm.confirm_run`, its defaults).
+    (:func:`htssac.confirm.confirm_run`: its defaults, runs of the evaluation's steps).
     """
     from .pipeline import train_or_resume
 
@@ -232,7 +232,8 @@ def execute_run(
             if evaluate.get("checkpoint") == "confirmed":
                 from .confirm import confirm_run
 
-                confirm_run(run, log=None)  # the default validation (htssac.confirm)
+                # htssac.confirm's validation, its runs as long as the evaluation's
+                confirm_run(run, steps=evaluate["steps"], log=None)
             res = evaluate_run(run, log=None, **dict(evaluate))
             result["speed_all_terrains"] = res["speed_all_terrains"]
         except Exception as exc:  # the training is kept; the evaluation is reported
@@ -290,7 +291,7 @@ def run_sweep(
 
         evaluate = evaluation_settings(**evaluate)
         if evaluate["checkpoint"] == "confirmed":
-            unkept = [s.name for s in specs if getattr(s.config, "keep_epochs", None) is False]
+            unkept = [s.name for s in specs if not getattr(s.config, "keep_epochs", False)]
             if unkept:
                 raise ValueError(
                     "evaluating the confirmed checkpoint needs every run trained with "

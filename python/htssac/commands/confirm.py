@@ -7,7 +7,7 @@ import argparse
 from htssac.confirm import CONFIRM_EPISODES, CONFIRM_TOP, VALIDATION_SEED
 from htssac.evaluation import EVAL_STEPS
 
-HELP = "re-score a run's best epochs on validation runs; keep the steadiest as confirmed.pt"
+HELP = "re-score a run's best epochs on validation runs; keep the best on them as confirmed.pt"
 DESCRIPTION = (
     "best.pt is the epoch that ranked first on a few evaluation runs during training, "
     "which partly picks the luckiest epoch. This takes the TOP epochs by that ranking "

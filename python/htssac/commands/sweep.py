@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from htssac.choices import CHECKPOINT_CHOICES
+from htssac.confirm import CONFIRM_TOP
 from htssac.evaluation import EVAL_CHECKPOINT, EVAL_EPISODES, EVAL_STEPS
 
 HELP = "method × seed × terrain sweep on Ray (local or cluster), resumable; compare reads it"
@@ -101,7 +102,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
         default=EVAL_CHECKPOINT,
         help=(
             "the policy evaluated: the last checkpoint, the best evaluated epoch's, or the "
-            "epoch htssac confirm chooses among the best five (needs keep_epochs = true)"
+            f"epoch htssac confirm chooses among the best {CONFIRM_TOP} (needs keep_epochs = true)"
         ),
     )
     parser.add_argument(

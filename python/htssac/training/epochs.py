@@ -30,9 +30,9 @@ from .config import TrainConfig
 from .environment import EVAL_SEED_OFFSET, env_rng_state, start_env
 from .metrics import MetricsLog, run_summary
 from .run_folder import (
-    drop_epoch_policies_after,
     finished_at,
     latest_checkpoint,
+    roll_back_epoch_policies,
     save_best_checkpoint,
     save_checkpoint,
     save_epoch_policy,
@@ -142,7 +142,7 @@ class Epochs:
         self.best: dict[str, Any] | None = state.get("best") if state else None
         setup.begin(self.step)
         save_best_checkpoint(out_dir, self.best)  # best.pt follows the checkpoint
-        drop_epoch_policies_after(out_dir, self.step)  # and so do the kept epochs
+        roll_back_epoch_policies(out_dir, self.step)  # and so do the kept epochs
         if eval_env is not None:
             rng = state.get("eval_env_rng") if state else None
             start_env(eval_env, config.seed + EVAL_SEED_OFFSET, rng)

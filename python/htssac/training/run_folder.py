@@ -109,9 +109,13 @@ def kept_epoch_steps(run_dir: Path) -> list[int]:
     return sorted(steps)
 
 
-def drop_epoch_policies_after(run_dir: Path, step: int) -> None:
-    """Remove the kept policies of epochs after ``step``: a resume from there rolls them
-    back, and they will be trained again."""
+def roll_back_epoch_policies(run_dir: Path, step: int) -> None:
+    """What a run that trains on from ``step`` keeps of its epochs' policies: the kept
+    policies of later epochs go (they will be trained again), and so does a confirmed
+    choice (``htssac confirm``), which saw neither those nor the epochs still to come;
+    ``confirm.json`` first, so that no choice is ever left without it."""
+    (Path(run_dir) / CONFIRM_FILE).unlink(missing_ok=True)
+    checkpoint_file(run_dir, "confirmed").unlink(missing_ok=True)
     for later in (s for s in kept_epoch_steps(run_dir) if s > step):
         epoch_policy_file(run_dir, later).unlink(missing_ok=True)
 
