@@ -6,7 +6,6 @@ import csv
 import json
 import subprocess
 import sys
-from dataclasses import replace
 
 import pytest
 from tiny_configs import pendulum_config
@@ -148,15 +147,20 @@ def test_sweep_bad_cluster_address_is_one_error_line(tmp_path, capsys):
     assert "Traceback" not in err and not ray.is_initialized()
 
 
-def test_sweep_evaluates_laikago_runs(tmp_path):
+def _tiny_laikago(**over):
+    """A Laikago run of two epochs of 60 steps, for the tests that evaluate."""
     pytest.importorskip("pybullet")
     from htssac.training import TrainConfig
 
-    base = TrainConfig(
+    return TrainConfig(
         total_steps=120, steps_per_epoch=60, hidden_sizes=(8, 8), batch_size=16, start_steps=60,
         update_after=60, update_every=30, eval_episodes=1, eval_steps=10, save_replay=False,
-        progress=False,
+        progress=False, **over,
     )  # fmt: skip
+
+
+def test_sweep_evaluates_laikago_runs(tmp_path):
+    base = _tiny_laikago()
     specs = plan_runs("sac", "0", "flat", base_config=base)
     out = tmp_path / "sweep"
     res = run_sweep(
@@ -180,20 +184,13 @@ def test_sweep_evaluates_laikago_runs(tmp_path):
 
 
 def test_sweep_confirms_before_it_evaluates_the_confirmed_checkpoint(tmp_path):
-    pytest.importorskip("pybullet")
-    from htssac.training import TrainConfig
-
-    base = TrainConfig(
-        total_steps=120, steps_per_epoch=60, hidden_sizes=(8, 8), batch_size=16, start_steps=60,
-        update_after=60, update_every=30, eval_episodes=1, eval_steps=10, save_replay=False,
-        progress=False,
-    )  # fmt: skip
+    base = _tiny_laikago()
     confirmed = {"terrains": ["flat"], "steps": 10, "checkpoint": "confirmed"}
     with pytest.raises(ValueError, match="keep_epochs = true; not so for sac-flat-s0"):
         run_sweep(tmp_path / "no", plan_runs("sac", "0", "flat", base_config=base),
                   evaluate=confirmed, log=None)  # fmt: skip
     assert not (tmp_path / "no").exists()
-    specs = plan_runs("sac", "0", "flat", base_config=replace(base, keep_epochs=True))
+    specs = plan_runs("sac", "0", "flat", base_config=_tiny_laikago(keep_epochs=True))
     out = tmp_path / "sweep"
     res = run_sweep(out, specs, num_cpus=2, evaluate=confirmed, log=None)
     assert res["counts"] == {"trained": 1}, res
