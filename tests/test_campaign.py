@@ -161,15 +161,20 @@ def test_the_sweep_command_takes_a_campaign_a_run_at_a_time(tmp_path, capsys):
         ("grouped-encoder-150k", 3),
         ("flat-encoder", 3),
         ("vz-penalty", 2),
+        ("confirm-best", 2),
     ],
 )
 def test_the_shipped_campaigns_load(name, runs):
     """The committed campaign files parse, find their config and layouts, evaluate the
-    best epoch's policy, and plan the runs docs/experiments/README.md promises."""
+    best epoch's policy (confirm-best: the confirmed one, from every epoch kept), and plan
+    the runs docs/experiments/README.md promises."""
     pytest.importorskip("pybullet")  # the recipe's environment options are validated
     campaign = load_campaign(ROOT / "docs" / "experiments" / name)
     assert len(campaign.specs) == runs
-    assert campaign.evaluate is not None and campaign.evaluate["checkpoint"] == "best"
+    confirms = name == "confirm-best"
+    assert campaign.evaluate is not None
+    assert campaign.evaluate["checkpoint"] == ("confirmed" if confirms else "best")
+    assert all(spec.config.keep_epochs == confirms for spec in campaign.specs)
     assert all(spec.config.keep_best and spec.config.eval_episodes == 5 for spec in campaign.specs)
     stored = campaign.store / "runs"
     planned = {spec.name for spec in campaign.specs}
