@@ -213,3 +213,43 @@ def test_a_dry_run_plans_like_the_sweep_and_changes_nothing(tmp_path, monkeypatc
     run_sweep(tmp_path / "nowhere", specs[:1], dry_run=True, log=lines.append)
     assert not (tmp_path / "nowhere").exists()
     assert "1 to run" in lines[0] and "| sac-flat-s0 | sac |" in lines[-1]
+
+
+def test_only_picks_the_runs_a_session_trains(tmp_path, monkeypatch, capsys):
+    """--only: the runs still to do whose names match a pattern are trained (before
+    --max-runs), the rest wait; stored runs stay stored; a pattern that matches no run of
+    the sweep is refused by name, from the command line as one error line."""
+    from htssac import cli
+    from htssac.sweep import plan_runs, run_sweep
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # dry runs only
+    specs = plan_runs("sac,td3", "0-2", "flat", base_config=_config())
+    store, out = ResultsStore(tmp_path / "store"), tmp_path / "out"
+    store.publish("td3-flat-s0", _fake_run(tmp_path / "work" / "s0", specs[1].config))
+
+    def plan(**kwargs):
+        result = run_sweep(out, specs, store=store, dry_run=True, log=None, **kwargs)
+        return {row["run"]: row["outcome"] for row in result["runs"]}
+
+    assert plan(only=["td3-*"]) == {
+        "sac-flat-s0": "later", "td3-flat-s0": "stored",
+        "sac-flat-s1": "later", "td3-flat-s1": "to run",
+        "sac-flat-s2": "later", "td3-flat-s2": "to run",
+    }  # fmt: skip
+    assert plan(only=["td3-*", "sac-flat-s2"], max_runs=2) == {  # the first two in plan order
+        "sac-flat-s0": "later", "td3-flat-s0": "stored",
+        "sac-flat-s1": "later", "td3-flat-s1": "to run",
+        "sac-flat-s2": "to run", "td3-flat-s2": "later",
+    }  # fmt: skip
+    assert plan(only=["sac-flat-s2"])["sac-flat-s2"] == "to run"
+    with pytest.raises(ValueError, match=r"'ppo-\*' match no run of this sweep"):
+        plan(only=["sac-*", "ppo-*"])
+    with pytest.raises(ValueError, match="no run pattern given"):
+        plan(only=[" "])
+
+    args = ["sweep", "--algos", "sac", "--seeds", "0", "--out", str(out), "--dry-run"]
+    assert cli.main([*args, "--only", "sac-flat-s0"]) == 0
+    assert "| sac-flat-s0 | sac |" in capsys.readouterr().out
+    assert cli.main([*args, "--only", "sac-flat-s9"]) == 2
+    err = capsys.readouterr().err
+    assert "'sac-flat-s9' match no run" in err and len(err.strip().splitlines()) == 1

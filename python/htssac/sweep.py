@@ -25,6 +25,7 @@ False)``); ``address`` joins an existing cluster instead (``"auto"`` or
 
 from __future__ import annotations
 
+import fnmatch
 import os
 import shutil
 import time
@@ -180,6 +181,21 @@ def plan_runs(
     return specs
 
 
+def select_runs(names: Sequence[str], patterns: Sequence[str]) -> set[str]:
+    """The ``names`` that match one of ``patterns`` (shell wildcards, ``fnmatch``, case
+    sensitive); a pattern that matches none of them is refused by name."""
+    patterns = [p.strip() for p in patterns if p.strip()]
+    if not patterns:
+        raise ValueError("no run pattern given (e.g. 'ppo-*' or sac-flat-s0)")
+    unmatched = [p for p in patterns if not any(fnmatch.fnmatchcase(n, p) for n in names)]
+    if unmatched:
+        raise ValueError(
+            f"run pattern(s) {', '.join(map(repr, unmatched))} match no run of this sweep; "
+            f"its runs: {', '.join(names)}"
+        )
+    return {n for n in names if any(fnmatch.fnmatchcase(n, p) for p in patterns)}
+
+
 def mark_failed(run_dir: str | os.PathLike[str], error: str, trace: str | None = None) -> None:
     """Record a failed run: ``status.json`` (state failed + error) and ``error.txt``."""
     run = Path(run_dir)
@@ -261,6 +277,7 @@ def run_sweep(
     store: str | os.PathLike[str] | ResultsStore | None = None,
     max_runs: int | None = None,
     dry_run: bool = False,
+    only: Sequence[str] | None = None,
 ) -> dict[str, Any]:
     """Run ``specs`` as Ray tasks into ``out_dir``; returns (and writes) the sweep summary.
 
@@ -274,6 +291,10 @@ def run_sweep(
     ``store``: a results store (see the module doc); its report is rebuilt at the end.
     ``max_runs``: train at most this many of the runs still to do, in plan order (the
     others are ``"later"``: the next call takes them).
+    ``only``: run-name patterns (shell wildcards, e.g. ``"ppo-*"``); only the runs still to
+    do that match one are trained, the others are ``"later"``.  Every pattern has to match
+    a run of ``specs``.  Applied before ``max_runs``, so a session can pick the runs that
+    fit its time.
     ``dry_run``: decide as above, then return the plan (runs to train are ``"to run"``)
     and log it as a table; nothing is trained, written or removed, and Ray is not started.
     A stored or finished run trained with other settings is refused all the same.
@@ -300,6 +321,7 @@ def run_sweep(
     names = [s.name for s in specs]
     if len(set(names)) != len(names):
         raise ValueError("two runs of the sweep share a folder name")
+    chosen = select_runs(names, only) if only is not None else set(names)
     if store is not None and not isinstance(store, ResultsStore):
         store = ResultsStore(store)
     out = Path(out_dir)
@@ -366,8 +388,11 @@ def run_sweep(
             results[spec.name] = {"outcome": "skipped", "wall_time_s": 0.0}
         else:
             todo.append(spec)
-    later = todo[max_runs:] if max_runs is not None else []
-    todo = todo[: len(todo) - len(later)]
+    later = [spec for spec in todo if spec.name not in chosen]
+    todo = [spec for spec in todo if spec.name in chosen]
+    if max_runs is not None:
+        later += todo[max_runs:]
+        todo = todo[:max_runs]
     for spec in later:
         results[spec.name] = {"outcome": "later"}
     busy = sum(res["outcome"] == "in use" for res in results.values())

@@ -22,7 +22,8 @@ DESCRIPTION = (
     "FILE takes the runs, their evaluation and the store from a campaign file "
     "(docs/experiments/<campaign>/campaign.toml; see htssac.campaign), and --max-runs N "
     "trains only the next N runs of it, so that a long campaign is finished a few runs a "
-    "session by re-running the same command. --dry-run prints what the same command "
+    "session by re-running the same command; --only PATTERNS (e.g. 'ppo-*') trains only "
+    "the runs whose names match, to pick runs that fit the time at hand. --dry-run prints what the same command "
     "would do (each run stored, skipped, to run or later, with its state and step in OUT) "
     "and changes nothing."
 )
@@ -56,6 +57,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
         default=argparse.SUPPRESS,
         help="train at most N of the runs still to do (in plan order); the rest wait for "
         "the next invocation",
+    )
+    parser.add_argument(
+        "--only",
+        default=argparse.SUPPRESS,
+        metavar="PATTERNS",
+        help="comma list of run names or shell patterns, e.g. 'ppo-*,td3-flat-s0': train "
+        "only the runs still to do that match (before --max-runs); the rest wait",
     )
     parser.add_argument(
         "--dry-run",
@@ -156,6 +164,7 @@ def run(args: argparse.Namespace) -> int:
         store=store,
         max_runs=max_runs,
         dry_run=args.dry_run,
+        only=args.only.split(",") if getattr(args, "only", None) is not None else None,
     )
     return 1 if summary["counts"].get("failed") else 0
 
