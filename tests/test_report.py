@@ -11,6 +11,7 @@ import pytest
 
 from htssac.evaluation import Trace
 from htssac.fileio import atomic_write_bytes, atomic_write_csv, atomic_write_json
+from htssac.layout import HistoryLayout
 from htssac.report import algo_label, compare_runs, machines_label, mean_ci80, read_run
 
 TERRAINS = ("flat", "slope", "stairs", "rough")
@@ -128,6 +129,7 @@ def test_read_run_errors(tmp_path):
         ("status.json", '{"step": 1.5}', "status.json: step must be a whole number"),
         ("status.json", b"\xff\xfe\x00", "status.json is not valid JSON"),
         ("metrics.csv", b"step,ret\n\xff\xff\n", "metrics.csv is not a readable CSV"),
+        ("layout.json", '{"width": 3}', "layout.json: layout JSON has no 'history_lengths'"),
     ],
 )
 def test_a_damaged_run_file_is_named(tmp_path, name, content, match):
@@ -383,3 +385,43 @@ def test_the_runs_table_names_the_machines_each_run_trained_on(tmp_path):
     }
     gpu = {"cpu": "AMD EPYC", "logical_cpus": 16, "gpu": "NVIDIA H100"}
     assert machines_label([gpu]) == "NVIDIA H100 (AMD EPYC, 16 CPUs)"
+
+
+def _with_layout(run, tag, lengths):
+    """Give a fake run a sweep tag and a layout of the given history lengths."""
+    atomic_write_json(run / "run.json", {"tag": tag})
+    HistoryLayout.from_lengths(list(lengths), lengths).to_json(run / "layout.json")
+    return run
+
+
+def test_report_sets_input_width_against_reward_and_speed(tmp_path):
+    """Table 6: one row per variant with its width, ordered by width, and a figure; a
+    report whose methods share one width has no such section."""
+    wide = {"a": 4, "b": 2, "c": 1}
+    runs = [
+        _with_layout(fake_run(tmp_path / "w", "hts-sac", s, 900 + 10 * s, 0.5), "wide", wide)
+        for s in range(2)
+    ]
+    narrow = {"a": 1, "b": 1, "c": 1}
+    runs += [
+        _with_layout(fake_run(tmp_path / "n", "hts-sac", s, 700 + 10 * s, 0.3), "narrow", narrow)
+        for s in range(2)
+    ]
+    data = compare_runs(runs, tmp_path / "report")
+    rows = data["input_width"]
+    assert [(r["method"], r["width"]) for r in rows] == [
+        ("HTS-SAC narrow", 3),
+        ("HTS-SAC wide", 7),
+    ]
+    assert rows[1]["final_mean"] == pytest.approx(905.0)
+    assert rows[1]["flat_speed_mean"] == pytest.approx(0.5)
+    md = (tmp_path / "report" / "report.md").read_text()
+    assert "Input width against reward and speed (Table 6)" in md
+    assert "![input width](input_width.png)" in md
+    assert (tmp_path / "report" / "input_width.png").is_file()
+    with (tmp_path / "report" / "input_width.csv").open() as fh:
+        assert [r["width"] for r in csv.DictReader(fh)] == ["3", "7"]
+
+    same = compare_runs(runs[:2], tmp_path / "same")
+    assert same["input_width"] == []
+    assert "Table 6" not in (tmp_path / "same" / "report.md").read_text()

@@ -7,8 +7,10 @@
   80% interval, fall rate, peak roll and pitch, yaw-angle MSE and Y deviation (Table 5,
   also as bars), paths and heading of each run's evaluation episode 0 (Figs. 11–13) and
   its foot contacts on flat (Fig. 14) from the stored traces, energy and energy per metre
-  (Figs. 17–19), and whether each method walks on flat, with its time to walk and the
-  speed and walk rate of its training-time evaluations against steps.
+  (Figs. 17–19), input width (``layout.json``) against final reward, flat speed and
+  fall rate where the methods differ in it (Table 6), and whether each method walks on
+  flat, with its time to walk and the speed and walk rate of its training-time
+  evaluations against steps.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from .training.run_folder import (
     CONFIG_FILE,
     EVAL_DIR,
     EVAL_FILE,
+    LAYOUT_FILE,
     METRICS_FILE,
     RUN_SPEC_FILE,
     STATUS_FILE,
@@ -113,6 +116,7 @@ class RunInfo:
     evaluated: str = "–"  # the checkpoint eval/ evaluated, e.g. "best (step 120000)"
     train_eval_steps: int | None = None  # control steps of each training-time evaluation run
     trained_on: str = "–"  # the machines of its training sessions (machines.json)
+    input_width: int | None = None  # the policy's input width (layout.json); None: none kept
 
     @property
     def label(self) -> str:
@@ -225,7 +229,21 @@ def read_run(path: str | os.PathLike[str]) -> RunInfo:
         evaluated=_evaluated(_read_json(path / EVAL_DIR / EVAL_FILE)),
         train_eval_steps=_whole(config.get("eval_steps"), "eval_steps", config_file),
         trained_on=machines_label(read_machines(path)),
+        input_width=_input_width(path / LAYOUT_FILE),
     )
+
+
+def _input_width(path: Path) -> int | None:
+    """The input width of a run's ``layout.json``; ``None`` when it kept none, a
+    ValueError naming a damaged one."""
+    from .layout import HistoryLayout
+
+    if not path.is_file():
+        return None
+    try:
+        return HistoryLayout.from_json(path).width
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
 
 
 def machines_label(sessions: Sequence[Mapping[str, Any]]) -> str:
@@ -731,9 +749,20 @@ def compare_runs(
     walk_rows = _walking_rows(groups)
     atomic_write_csv(out / "walking.csv", walk_rows, list(walk_rows[0]))
 
+    # ---- Table 6: input width against reward and speed, where the methods differ in it
+    width_rows = _width_rows(groups)
+    if width_rows:
+        atomic_write_csv(
+            out / "input_width.csv",
+            width_rows,
+            ["method", "width", "runs", "n"]
+            + [f"{key}_{stat}" for key, _ in WIDTH_PANELS for stat in ("mean", "std")],
+        )
+
     # ---- plots
     curves_drawn = _plot_reward_curves(groups, out / "reward_curves.png")
     walking_drawn = _plot_walking(groups, out / "walking_curves.png")
+    width_drawn = _plot_width(width_rows, out / "input_width.png")
     trajectories_drawn = gait_drawn = False
     if terrains:
         _plot_speed(groups, terrains, out / "speed_per_terrain.png")
@@ -798,6 +827,28 @@ def compare_runs(
         "timed. The figure shows those runs' training evaluations (the deterministic "
         "policy of each epoch), mean and 80% band over seeds.\n"
     )
+    if width_rows:
+        md.append("\n## Input width against reward and speed (Table 6)\n")
+        if width_drawn:
+            md.append("![input width](input_width.png)\n\n")
+        md.append(
+            markdown_table(
+                width_rows,
+                [
+                    "method",
+                    "input width",
+                    "runs",
+                    "final return",
+                    "flat speed (m/s)",
+                    "flat fall rate",
+                ],
+            )
+        )
+        md.append(
+            "\nInput width: the policy's input (`layout.json`: every channel's history "
+            "length, summed); mean ± sample std over seeds of the final return (as in "
+            "Table 3) and of the flat evaluation's speed and fall rate.\n"
+        )
     if terrains:
         md.append("\n## Average forward speed per terrain, m/s (Fig. 10)\n")
         md.append("![speed per terrain](speed_per_terrain.png)\n\n")
@@ -896,6 +947,7 @@ def compare_runs(
         "energy_per_metre": cot_raw,
         "hts_minus_sac": diff_rows,
         "walking": walk_rows,
+        "input_width": width_rows,
         "terrains": terrains,
     }
     atomic_write_json(out / "report.json", data)
@@ -978,6 +1030,85 @@ def _walking_table(rows: Sequence[Mapping[str, Any]]) -> str:
         for row in rows
     ]
     return markdown_table(shown_rows, list(shown_rows[0]))
+
+
+def _width_rows(groups: Mapping[str, list[RunInfo]]) -> list[dict[str, Any]]:
+    """Per method (the paper's Table 6): its input width, final return and flat speed
+    and fall rate (mean ± sample std over seeds), ordered by width; ``[]`` unless the
+    methods differ in width, when there is nothing to set against it.  A method whose
+    runs disagree on their width lists each width and is left out of the figure."""
+    widths = {
+        label: sorted({r.input_width for r in rs if r.input_width is not None})
+        for label, rs in groups.items()
+    }
+    if len({tuple(w) for w in widths.values() if w}) < 2:
+        return []
+    rows = []
+    for label, rs in groups.items():
+        if not widths[label]:
+            continue
+        final = mean_std(r.final_return() for r in rs)
+        speed = mean_std(r.eval_value("flat", "speed_mean") for r in rs)
+        fall = mean_std(r.eval_value("flat", "fall_rate") for r in rs)
+        rows.append(
+            {
+                "method": label,
+                "algo": algo_label(rs[0].algo),
+                "input width": ", ".join(map(str, widths[label])),
+                "width": widths[label][0] if len(widths[label]) == 1 else math.nan,
+                "runs": len(rs),
+                "final return": _fmt_pm(*final, 1),
+                "flat speed (m/s)": _fmt_pm(*speed, 3),
+                "flat fall rate": _fmt_pm(*fall, 2),
+                "final_mean": final[0],
+                "final_std": final[1],
+                "flat_speed_mean": speed[0],
+                "flat_speed_std": speed[1],
+                "flat_fall_rate_mean": fall[0],
+                "flat_fall_rate_std": fall[1],
+                "n": final[2],
+            }
+        )
+    order = {label: i for i, label in enumerate(groups)}  # the report's method order
+    return sorted(rows, key=lambda row: (widths[row["method"]][0], order[row["method"]]))
+
+
+WIDTH_PANELS = (
+    ("final", "final training return"),
+    ("flat_speed", "flat speed (m/s)"),
+    ("flat_fall_rate", "flat fall rate"),
+)
+
+
+def _plot_width(rows: Sequence[Mapping[str, Any]], path: Path) -> bool:
+    """Final return, flat speed and flat fall rate against input width (Table 6 as a
+    figure): mean ± sample std over seeds per method; ``False`` when nothing is drawn."""
+    shown = [row for row in rows if math.isfinite(row["width"])]
+    if len(shown) < 2:
+        return False
+    plt = pyplot()
+    fig, axes = plt.subplots(1, len(WIDTH_PANELS), figsize=(13, 3.8), layout="constrained")
+    algos: dict[str, list[Mapping[str, Any]]] = {}
+    for row in shown:  # one line per algorithm: its variants' widths
+        algos.setdefault(row["algo"], []).append(row)
+    widths = sorted({row["width"] for row in shown})
+    for ax, (key, ylabel) in zip(axes, WIDTH_PANELS):
+        for algo, algo_rows in algos.items():
+            means = np.array([row[f"{key}_mean"] for row in algo_rows], dtype=float)
+            stds = np.array([row[f"{key}_std"] for row in algo_rows], dtype=float)
+            x = [row["width"] for row in algo_rows]
+            ax.errorbar(x, means, yerr=np.nan_to_num(stds), marker="o", capsize=3, label=algo)
+        ax.set_xscale("log")
+        ax.set_xticks(widths, [str(w) for w in widths])
+        ax.minorticks_off()
+        ax.set_xlabel("input width")
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+    axes[0].legend()
+    fig.suptitle("Input width against reward, speed and falls (mean ± std over seeds)")
+    atomic_savefig(fig, path)
+    plt.close(fig)
+    return True
 
 
 def _markdown_to_html(md: str, title: str) -> str:
