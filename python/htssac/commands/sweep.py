@@ -23,9 +23,9 @@ DESCRIPTION = (
     "(docs/experiments/<campaign>/campaign.toml; see htssac.campaign), and --max-runs N "
     "trains only the next N runs of it, so that a long campaign is finished a few runs a "
     "session by re-running the same command; --only PATTERNS (e.g. 'ppo-*') trains only "
-    "the runs whose names match, to pick runs that fit the time at hand. --dry-run prints what the same command "
-    "would do (each run stored, skipped, to run or later, with its state and step in OUT) "
-    "and changes nothing."
+    "the runs whose names match, to pick runs that fit the time at hand. --dry-run prints "
+    "what the same command would do (each run stored, skipped, to run or later, with its "
+    "state and step in OUT) and changes nothing."
 )
 
 _RUN_OPTIONS = ("algos", "seeds", "terrains", "store", "tag", "total_steps", "config", "set",
