@@ -77,6 +77,65 @@ def test_a_campaign_file_plans_its_groups(tmp_path):
     assert best.evaluate["checkpoint"] == "best"
 
 
+REUSING = """
+title = "sizes"
+config = "../../../configs/pendulum.toml"
+eval_terrains = "flat"
+eval_episodes = 2
+eval_steps = 10
+
+[set]
+gamma = 0.98
+env_options = { a = 1 }
+
+[[group]]
+algos = "sac"
+seeds = "0-1"
+tag = "h8"
+reuse = "../tiny"
+
+[[group]]
+algos = "sac"
+tag = "h16"
+total_steps = 60
+set = { hidden_sizes = [16, 16], env_options = { b = 2 } }
+reuse = "../tiny"
+"""
+
+
+def test_a_group_reuses_the_runs_of_another_campaign(tmp_path):
+    """``reuse``: each run stands for the other campaign's run of its algorithm, terrain
+    and seed with the same settings (whatever its name there); none such, another
+    evaluation or a loop of campaigns is refused with the file's name."""
+    tiny = _campaign(tmp_path, TWO_GROUPS)
+    sizes = tiny.parent / "sizes"
+    sizes.mkdir()
+    (sizes / "campaign.toml").write_text(REUSING)
+    campaign = load_campaign(sizes)
+    assert [(s.name, s.reuse) for s in campaign.specs] == [
+        ("sac-flat-s0-h8", (str(tiny), "sac-flat-s0")),
+        ("sac-flat-s1-h8", (str(tiny), "sac-flat-s1")),
+        ("sac-flat-s0-h16", (str(tiny), "sac-flat-s0-h16")),
+    ]
+    assert all(s.reuse is None for s in load_campaign(tiny).specs)
+    for text, match in [
+        (REUSING.replace('seeds = "0-1"', 'seeds = "0-2"'), "has no run of sac on flat, seed 2"),
+        (REUSING.replace("gamma = 0.98", "gamma = 0.97"), "has no run of sac on flat, seed 0"),
+        (REUSING.replace("eval_episodes = 2", "eval_episodes = 3"), "evaluated alike"),
+        (REUSING.replace("../tiny", "../none"), "campaign file not found|No such file"),
+    ]:
+        (sizes / "campaign.toml").write_text(text)
+        with pytest.raises((ValueError, FileNotFoundError), match=match) as info:
+            load_campaign(sizes)
+        assert "sizes/campaign.toml group 1" in str(info.value)
+    (sizes / "campaign.toml").write_text(REUSING)
+    (tiny / "campaign.toml").write_text(
+        TWO_GROUPS + '\n[[group]]\nalgos = "td3"\nreuse = "../sizes"\n'
+    )
+    with pytest.raises(ValueError, match="reuse each other in a loop"):
+        load_campaign(sizes)
+
+
 @pytest.mark.parametrize(
     "text, match",
     [
@@ -149,7 +208,7 @@ def test_the_sweep_command_takes_a_campaign_a_run_at_a_time(tmp_path, capsys):
     [
         ("methods", 22),
         ("network-size", 8),
-        ("energy", 6),
+        ("energy", 9),
         ("thresholds", 10),
         ("alive-bonus", 2),
         ("fall-penalty", 2),

@@ -253,3 +253,54 @@ def test_only_picks_the_runs_a_session_trains(tmp_path, monkeypatch, capsys):
     assert cli.main([*args, "--only", "sac-flat-s9"]) == 2
     err = capsys.readouterr().err
     assert "'sac-flat-s9' match no run" in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_run_another_campaign_reuses_is_adopted_not_trained(tmp_path, monkeypatch):
+    """A run planned with ``reuse`` is copied from the other store once it is done there
+    (its run.json renamed, its settings checked), waits while it is not, and is never
+    trained here; a run with other settings cannot stand for it."""
+    import dataclasses
+
+    import htssac.report
+    from htssac.sweep import plan_runs, run_sweep
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # nothing to train: Ray is not started
+    reports = []  # the fake runs' traces are no traces: the report is only recorded
+    monkeypatch.setattr(htssac.report, "compare_runs", lambda runs, *a, **k: reports.append(runs))
+    evaluate = {"terrains": ["flat"], "steps": 20, "episodes": 2, "checkpoint": "best"}
+    source = ResultsStore(tmp_path / "methods")
+    specs = [
+        dataclasses.replace(spec, reuse=(str(source.root), f"sac-flat-s{spec.seed}"))
+        for spec in plan_runs("sac", "0-1", "flat", base_config=_config(), tag="h8")
+    ]
+    source.publish("sac-flat-s0", _fake_run(tmp_path / "work" / "s0", specs[0].config))
+    store, out = ResultsStore(tmp_path / "size"), tmp_path / "out"
+
+    def outcomes(**kwargs):
+        summary = run_sweep(out, specs, store=store, evaluate=evaluate, log=None, **kwargs)
+        return {row["run"]: row["outcome"] for row in summary["runs"]}
+
+    before = _tree(tmp_path)
+    assert outcomes(dry_run=True) == {"sac-flat-s0-h8": "to adopt", "sac-flat-s1-h8": "waiting"}
+    assert _tree(tmp_path) == before
+    assert outcomes() == {"sac-flat-s0-h8": "adopted", "sac-flat-s1-h8": "waiting"}
+    adopted = store.run_path("sac-flat-s0-h8")
+    assert json.loads((adopted / "run.json").read_text())["name"] == "sac-flat-s0-h8"
+    assert (adopted / "eval" / "flat" / "trace_ep0.npz").is_file()
+    assert not (out / "sac-flat-s1-h8").exists()  # waiting is not training
+    source.publish("sac-flat-s1", _fake_run(tmp_path / "work" / "s1", specs[1].config))
+    assert outcomes() == {"sac-flat-s0-h8": "stored", "sac-flat-s1-h8": "adopted"}
+    assert outcomes() == {"sac-flat-s0-h8": "stored", "sac-flat-s1-h8": "stored"}
+    assert [[p.name for p in runs] for runs in reports][-1] == ["sac-flat-s0-h8", "sac-flat-s1-h8"]
+
+    with pytest.raises(ValueError, match=r"other settings \(total_steps\)"):
+        store.adopt("longer", source.run_path("sac-flat-s0"), _config(total_steps=240))
+    with pytest.raises(ValueError, match="evaluation episodes"):
+        store.adopt("x", source.run_path("sac-flat-s0"), _config(), {**evaluate, "episodes": 5})
+    with pytest.raises(ValueError, match="not done"):
+        store.adopt("y", _fake_run(tmp_path / "work" / "cut", state="running"), _config())
+    with pytest.raises(ValueError, match="not done"):  # the campaign evaluates; it was not
+        store.adopt("z", _fake_run(tmp_path / "work" / "raw", evaluated=False), _config(), evaluate)
+    assert sorted(p.name for p in store.runs_dir.iterdir()) == ["sac-flat-s0-h8", "sac-flat-s1-h8"]
+    with pytest.raises(ValueError, match="needs a results store"):
+        run_sweep(out, specs, log=None, dry_run=True)

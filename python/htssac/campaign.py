@@ -29,12 +29,22 @@ session (``--max-runs``)::
     tag = "h512"                              # runs td-sac-flat-s0-h512, ...
     set = { hidden_sizes = [512, 512] }
 
+    [[group]]
+    algos = "td-sac"
+    seeds = "0,1"
+    tag = "h256"
+    reuse = "../methods"                      # that campaign's runs with these settings:
+                                              # adopted once done there, never trained here
+
 Values have their config key's type, as in a config TOML (``batch_size = "64"`` is an
-error).  Unknown keys are refused with the file's name.
+error).  Unknown keys are refused with the file's name.  A group that ``reuse``s another
+campaign needs a run there of each of its algorithms, terrains and seeds with the same
+settings (:func:`htssac.store.configs_differ`), and the same evaluation.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -43,13 +53,14 @@ from typing import Any
 
 from .checks import positive_int
 from .fileio import read_toml
+from .store import configs_differ
 from .sweep import RunSpec, plan_runs
 
 CAMPAIGN_FILE = "campaign.toml"
 
 _TOP_KEYS = {"title", "config", "total_steps", "eval_terrains", "eval_episodes", "eval_steps",
              "eval_checkpoint", "set", "group"}  # fmt: skip
-_GROUP_KEYS = {"algos", "seeds", "terrains", "layout", "tag", "total_steps", "set"}
+_GROUP_KEYS = {"algos", "seeds", "terrains", "layout", "tag", "total_steps", "set", "reuse"}
 
 
 @dataclass(frozen=True)
@@ -73,9 +84,15 @@ def load_campaign(path: str | os.PathLike[str], cpus_per_run: float | None = Non
     Every group is planned with :func:`htssac.sweep.plan_runs`, so a bad algorithm,
     layout or setting is refused here, before anything trains.
     """
-    path = Path(path)
+    return _load(Path(path), cpus_per_run, ())
+
+
+def _load(path: Path, cpus_per_run: float | None, chain: tuple[Path, ...]) -> Campaign:
     if path.is_dir():
         path = path / CAMPAIGN_FILE
+    if path.resolve() in chain:
+        loop = " -> ".join(str(p) for p in (*chain, path.resolve()))
+        raise ValueError(f"campaigns reuse each other in a loop: {loop}")
     data = read_toml(path, "campaign")
     _only(data, _TOP_KEYS, str(path))
     groups = data.get("group")
@@ -90,35 +107,6 @@ def load_campaign(path: str | os.PathLike[str], cpus_per_run: float | None = Non
         _flat_overrides(data.get("set", {}), f"{path} [set]"), source=f"{path} [set]",
         from_text=False,
     )  # fmt: skip
-    specs: list[RunSpec] = []
-    for i, group in enumerate(groups, 1):
-        where = f"{path} group {i}"
-        if not isinstance(group, dict):
-            raise ValueError(f"{where}: a [[group]] must be a table")
-        _only(group, _GROUP_KEYS, where)
-        if "algos" not in group:
-            raise ValueError(f'{where}: needs algos, e.g. algos = "sac,hts-sac"')
-        config = base.with_overrides(
-            _flat_overrides(group.get("set", {}), where), source=where, from_text=False
-        )
-        steps = group.get("total_steps", data.get("total_steps"))
-        try:
-            specs += plan_runs(
-                group["algos"],
-                group.get("seeds", "0"),
-                group.get("terrains", "flat"),
-                base_config=config,
-                total_steps=None if steps is None else positive_int("total_steps", steps),
-                layout=_relative(here, group["layout"]) if "layout" in group else None,
-                cpus_per_run=cpus_per_run,
-                tag=group.get("tag", ""),
-            )
-        except (ValueError, FileNotFoundError) as exc:
-            raise type(exc)(f"{where}: {exc}") from None
-    names = [s.name for s in specs]
-    twice = sorted({n for n in names if names.count(n) > 1})
-    if twice:
-        raise ValueError(f"{path}: two groups plan the same run(s) {twice}; give one a tag")
     evaluate = None
     unused = sorted(k for k in data if k.startswith("eval_") and k != "eval_terrains")
     if unused and "eval_terrains" not in data:
@@ -137,7 +125,67 @@ def load_campaign(path: str | os.PathLike[str], cpus_per_run: float | None = Non
             )
         except ValueError as exc:
             raise ValueError(f"{path}: {exc}") from None
+    specs: list[RunSpec] = []
+    for i, group in enumerate(groups, 1):
+        where = f"{path} group {i}"
+        if not isinstance(group, dict):
+            raise ValueError(f"{where}: a [[group]] must be a table")
+        _only(group, _GROUP_KEYS, where)
+        if "algos" not in group:
+            raise ValueError(f'{where}: needs algos, e.g. algos = "sac,hts-sac"')
+        config = base.with_overrides(
+            _flat_overrides(group.get("set", {}), where), source=where, from_text=False
+        )
+        steps = group.get("total_steps", data.get("total_steps"))
+        try:
+            planned = plan_runs(
+                group["algos"],
+                group.get("seeds", "0"),
+                group.get("terrains", "flat"),
+                base_config=config,
+                total_steps=None if steps is None else positive_int("total_steps", steps),
+                layout=_relative(here, group["layout"]) if "layout" in group else None,
+                cpus_per_run=cpus_per_run,
+                tag=group.get("tag", ""),
+            )
+            if "reuse" in group:
+                chain_here = (*chain, path.resolve())
+                other = _load(Path(_relative(here, group["reuse"])), cpus_per_run, chain_here)
+                planned = _reusing(planned, other, evaluate)
+        except (ValueError, FileNotFoundError) as exc:
+            raise type(exc)(f"{where}: {exc}") from None
+        specs += planned
+    names = [s.name for s in specs]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise ValueError(f"{path}: two groups plan the same run(s) {twice}; give one a tag")
     return Campaign(path, str(data.get("title", here.name)), specs, evaluate)
+
+
+def _reusing(
+    specs: list[RunSpec], other: Campaign, evaluate: dict[str, Any] | None
+) -> list[RunSpec]:
+    """``specs``, each pointed at the run of ``other`` it stands for (``RunSpec.reuse``)."""
+    if other.evaluate != evaluate:
+        raise ValueError(
+            f"reuse: {other.path} evaluates its runs as {other.evaluate}, this campaign as "
+            f"{evaluate}; a reused run must be evaluated alike"
+        )
+    out = []
+    for spec in specs:
+        same = [
+            o.name
+            for o in other.specs
+            if (o.algo, o.terrain, o.seed) == (spec.algo, spec.terrain, spec.seed)
+            and not configs_differ(spec.config, o.config)
+        ]
+        if not same:
+            raise ValueError(
+                f"reuse: {other.path} has no run of {spec.algo} on {spec.terrain}, seed "
+                f"{spec.seed}, with this group's settings"
+            )
+        out.append(dataclasses.replace(spec, reuse=(str(other.store), same[0])))
+    return out
 
 
 def _only(table: Mapping[str, Any], allowed: set[str], where: str) -> None:

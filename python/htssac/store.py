@@ -33,11 +33,13 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from .fileio import atomic_write_json
 from .training.run_folder import (
     CONFIG_FILE,
     EVAL_DIR,
     EVAL_FILE,
     LAYOUT_FILE,
+    RUN_SPEC_FILE,
     evaluated_checkpoint,
     read_state,
     result_files,
@@ -117,9 +119,39 @@ class ResultsStore:
     def publish(self, name: str, run_dir: str | os.PathLike[str]) -> Path:
         """Copy the small results of the finished run in ``run_dir`` into the store as
         ``name``, replacing what was stored under that name."""
-        src, dest = Path(run_dir), self.run_path(name)
+        src = Path(run_dir)
         if read_state(src) != "finished":
             raise ValueError(f"only a finished run can be stored; {src} is not finished")
+        return self._install(name, src)
+
+    def adopt(
+        self,
+        name: str,
+        source: str | os.PathLike[str],
+        config: Any,
+        evaluate: Mapping[str, Any] | None = None,
+        run_spec: Mapping[str, Any] | None = None,
+    ) -> Path:
+        """Store ``source``, a done run of another store, as ``name`` here, so that two
+        campaigns that ask for the same run train it once.
+
+        It must have been trained with ``config`` and evaluated with ``evaluate`` (the
+        rule of :meth:`check_matches`); otherwise nothing is copied and the error names the
+        settings.  ``run_spec`` replaces its ``run.json`` (this campaign's name and tag)."""
+        src = Path(source)
+        if read_state(src) != "finished" or (evaluate and not (src / _EVAL_SUMMARY).is_file()):
+            raise ValueError(f"only a done run can be adopted; {src} is not done")
+        differ = settings_differ(src, config, evaluate)
+        if differ:
+            raise ValueError(
+                f"run {src} was trained with other settings ({', '.join(differ)}) than "
+                f"{name} asks; it cannot stand for it"
+            )
+        return self._install(name, src, run_spec)
+
+    def _install(self, name: str, src: Path, run_spec: Mapping[str, Any] | None = None) -> Path:
+        """Copy ``src``'s result files in as ``name``, whole or not at all."""
+        dest = self.run_path(name)
         self.runs_dir.mkdir(parents=True, exist_ok=True)
         tmp, old = self.runs_dir / f".{name}.publishing", self.runs_dir / f".{name}.replaced"
         for leftover in (tmp, old):
@@ -128,6 +160,8 @@ class ResultsStore:
         for rel in result_files(src):  # status.json comes last
             (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(src / rel, tmp / rel)
+        if run_spec is not None:
+            atomic_write_json(tmp / RUN_SPEC_FILE, dict(run_spec))
         if dest.exists():
             os.replace(dest, old)
         os.replace(tmp, dest)
@@ -162,17 +196,32 @@ def settings_differ(
     # setting's default, which is what the code did before it could be set (a setting
     # since removed stays in the file, and differs)
     stored = {**{k: v for k, v in type(config)().to_dict().items() if k not in stored}, **stored}
-    differ = sorted(
-        key
-        for key in set(stored) | set(wanted)
-        if key not in MACHINE_SETTINGS
-        and _canonical(stored.get(key)) != _canonical(wanted.get(key))
-    )
+    differ = _keys_differ(stored, wanted)
     if getattr(config, "layout", None) and not _same_layout(path / LAYOUT_FILE, config.layout):
         differ.append("layout (content)")
     if evaluate:
         differ += evaluation_differs(path, evaluate)
     return differ
+
+
+def configs_differ(config: Any, other: Any) -> list[str]:
+    """The settings in which two TrainConfigs differ, by the rule of
+    :func:`settings_differ` (machine settings aside, the layouts by content)."""
+    differ = _keys_differ(other.to_dict(), config.to_dict())
+    if (config.layout or other.layout) and not (
+        config.layout and other.layout and _same_layout(Path(other.layout), config.layout)
+    ):
+        differ.append("layout (content)")
+    return differ
+
+
+def _keys_differ(stored: Mapping[str, Any], wanted: Mapping[str, Any]) -> list[str]:
+    return sorted(
+        key
+        for key in set(stored) | set(wanted)
+        if key not in MACHINE_SETTINGS
+        and _canonical(stored.get(key)) != _canonical(wanted.get(key))
+    )
 
 
 def evaluation_differs(run_dir: str | os.PathLike[str], evaluate: Mapping[str, Any]) -> list[str]:

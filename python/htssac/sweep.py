@@ -21,6 +21,10 @@ False)``); ``address`` joins an existing cluster instead (``"auto"`` or
   ``OUT`` is empty (another machine, another day), a partial one is redone, and the
   store's report (``STORE/report/``) is rebuilt from every run it holds.  A finished
   campaign needs neither training nor Ray.
+* A run that reuses another campaign's (``RunSpec.reuse``: the same settings and
+  evaluation) is never trained here: it is adopted from that store once done there
+  (``"adopted"``, checked by :meth:`htssac.store.ResultsStore.adopt`), and until then it
+  is ``"waiting"``.
 """
 
 from __future__ import annotations
@@ -60,6 +64,9 @@ class RunSpec:
     name: str
     config: Any  # a TrainConfig (or whatever the injected train function takes)
     tag: str = ""  # a campaign's variant, e.g. "h512" (part of the name and the label)
+    # (store root, run name): the same run in another campaign's store, adopted from there
+    # once it is done instead of trained twice (a campaign group's ``reuse``)
+    reuse: tuple[str, str] | None = None
 
     def describe(self) -> dict[str, Any]:
         """The run's ``run.json``: how the sweep named it."""
@@ -259,6 +266,27 @@ def execute_run(
     return result
 
 
+def _adopt(
+    store: ResultsStore,
+    spec: RunSpec,
+    evaluate: Mapping[str, Any] | None,
+    dry_run: bool,
+    say: Callable[[str], None],
+) -> dict[str, Any]:
+    """Take ``spec``'s run from the other campaign's store it reuses (``"adopted"``), or
+    wait for that campaign to finish it (``"waiting"``): it is never trained here."""
+    root, name = spec.reuse or ("", "")
+    source = ResultsStore(root)
+    if source.state(name, evaluated=bool(evaluate)) != "done":
+        say(f"  {spec.name}: waits for {name} in {root} (not done there; sweep that campaign)")
+        return {"outcome": "waiting"}
+    if dry_run:
+        return {"outcome": "to adopt"}
+    store.adopt(spec.name, source.run_path(name), spec.config, evaluate, spec.describe())
+    say(f"  {spec.name}: adopted from {root} ({name}, the same settings)")
+    return {"outcome": "adopted", "wall_time_s": 0.0}
+
+
 def _package_path() -> str:
     return str(Path(__file__).resolve().parent.parent)
 
@@ -324,6 +352,8 @@ def run_sweep(
     chosen = select_runs(names, only) if only is not None else set(names)
     if store is not None and not isinstance(store, ResultsStore):
         store = ResultsStore(store)
+    if store is None and any(spec.reuse for spec in specs):
+        raise ValueError("a run that reuses another campaign's needs a results store")
     out = Path(out_dir)
 
     def say(msg: str) -> None:
@@ -355,10 +385,13 @@ def run_sweep(
         if state == "done":
             store.check_matches(spec.name, spec.config, evaluate)
             results[spec.name] = {"outcome": "stored", "wall_time_s": 0.0}
-        elif state == "partial":
+            continue
+        if state == "partial":
             say(f"  {spec.name}: the store holds a partial copy; it is redone")
             if not dry_run:
                 store.discard(spec.name)
+        if spec.reuse is not None:
+            results[spec.name] = _adopt(store, spec, evaluate, dry_run, say)
     if not dry_run:
         out.mkdir(parents=True, exist_ok=True)
     for spec in specs:
@@ -396,10 +429,12 @@ def run_sweep(
     for spec in later:
         results[spec.name] = {"outcome": "later"}
     busy = sum(res["outcome"] == "in use" for res in results.values())
+    waiting = sum(res["outcome"] == "waiting" for res in results.values())
     say(
-        f"sweep: {len(specs)} run(s), {len(specs) - len(todo) - len(later) - busy} finished "
-        f"already, {len(todo)} to run"
+        f"sweep: {len(specs)} run(s), {len(specs) - len(todo) - len(later) - busy - waiting} "
+        f"finished already, {len(todo)} to run"
         + (f", {busy} in use by another process" if busy else "")
+        + (f", {waiting} waiting for another campaign" if waiting else "")
         + (f", {len(later)} left for a later call" if later else "")
     )
     if dry_run:

@@ -20,11 +20,14 @@ DESCRIPTION = (
     "even on a fresh machine, partial ones are redone, and DIR/report/ is rebuilt from "
     "every stored run; a finished campaign trains nothing and needs no Ray. --campaign "
     "FILE takes the runs, their evaluation and the store from a campaign file "
-    "(docs/experiments/<campaign>/campaign.toml; see htssac.campaign), and --max-runs N "
+    "(docs/experiments/<campaign>/campaign.toml; see htssac.campaign; a group with reuse "
+    "takes another campaign's runs of the same settings from its store, never trained "
+    "twice), and --max-runs N "
     "trains only the next N runs of it, so that a long campaign is finished a few runs a "
     "session by re-running the same command; --only PATTERNS (e.g. 'ppo-*') trains only "
     "the runs whose names match, to pick runs that fit the time at hand. --dry-run prints "
-    "what the same command would do (each run stored, skipped, to run or later, with its "
+    "what the same command would do (each run stored, skipped, to run, later, in use, to "
+    "adopt or waiting, with its "
     "state and step in OUT) and changes nothing."
 )
 
@@ -68,7 +71,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--dry-run",
         action="store_true",
-        help="print the plan (stored, skipped, to run, later; each run's state and step in "
+        help="print the plan (stored, skipped, to run, later, ...; each run's state and step in "
         "OUT) and exit: nothing is trained, written or removed, and Ray is not started",
     )
     parser.add_argument(
