@@ -77,17 +77,10 @@ def test_a_campaign_file_plans_its_groups(tmp_path):
     assert best.evaluate["checkpoint"] == "best"
 
 
-REUSING = """
-title = "sizes"
-config = "../../../configs/pendulum.toml"
-eval_terrains = "flat"
-eval_episodes = 2
-eval_steps = 10
-
-[set]
-gamma = 0.98
-env_options = { a = 1 }
-
+# TWO_GROUPS' settings and evaluation, with groups that stand for its runs
+REUSING = (
+    TWO_GROUPS[: TWO_GROUPS.index("[[group]]")].replace('"tiny"', '"sizes"')
+    + """\
 [[group]]
 algos = "sac"
 seeds = "0-1"
@@ -101,6 +94,7 @@ total_steps = 60
 set = { hidden_sizes = [16, 16], env_options = { b = 2 } }
 reuse = "../tiny"
 """
+)
 
 
 def test_a_group_reuses_the_runs_of_another_campaign(tmp_path):
