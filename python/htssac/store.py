@@ -55,6 +55,11 @@ layout is compared by its content, not its path)."""
 _EVAL_SUMMARY = Path(EVAL_DIR) / "summary.csv"
 
 
+def _is_done(run: Path, evaluated: bool) -> bool:
+    """The store's rule for a done run: finished, and evaluated where the campaign evaluates."""
+    return read_state(run) == "finished" and (not evaluated or (run / _EVAL_SUMMARY).is_file())
+
+
 def is_store(path: str | os.PathLike[str]) -> bool:
     """Whether ``path`` is a results store (it holds ``runs/`` and is no run itself)."""
     path = Path(path)
@@ -91,10 +96,7 @@ class ResultsStore:
         path = self.run_path(name)
         if not path.is_dir():
             return "absent"
-        finished = read_state(path) == "finished"
-        if finished and (not evaluated or (path / _EVAL_SUMMARY).is_file()):
-            return "done"
-        return "partial"
+        return "done" if _is_done(path, evaluated) else "partial"
 
     def check_matches(
         self, name: str, config: Any, evaluate: Mapping[str, Any] | None = None
@@ -139,7 +141,7 @@ class ResultsStore:
         rule of :meth:`check_matches`); otherwise nothing is copied and the error names the
         settings.  ``run_spec`` replaces its ``run.json`` (this campaign's name and tag)."""
         src = Path(source)
-        if read_state(src) != "finished" or (evaluate and not (src / _EVAL_SUMMARY).is_file()):
+        if not _is_done(src, bool(evaluate)):
             raise ValueError(f"only a done run can be adopted; {src} is not done")
         differ = settings_differ(src, config, evaluate)
         if differ:
