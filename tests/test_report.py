@@ -88,6 +88,7 @@ def test_compare_runs(tmp_path):
         "energy_per_metre.csv",
         "reward_curves.png",
         "speed_per_terrain.png",
+        "energy_per_terrain.png",
     ]:
         assert (out / name).is_file(), name
     md = (out / "report.md").read_text()
@@ -106,6 +107,7 @@ def test_compare_runs(tmp_path):
     assert "0.400" in md  # speed table, formatted
     cot = {r["method"]: r for r in data["energy_per_metre"]}
     assert cot["SAC"]["flat_mean"] == pytest.approx(41.0) and "41.0 ± 1.0" in md
+    assert "![energy per terrain](energy_per_terrain.png)" in md
     assert json.loads((out / "report.json").read_text())["terrains"] == list(TERRAINS)
     assert "<table>" in (out / "report.html").read_text()
 

@@ -502,6 +502,24 @@ def _plot_stability(
     atomic_savefig(fig, path)
 
 
+ENERGY_PANELS = (
+    ("energy", "energy per run (J)"),
+    ("energy_per_m", "energy per metre forward (J/m)"),
+)
+
+
+def _plot_energy(groups: Mapping[str, list[RunInfo]], terrains: Sequence[str], path: Path) -> None:
+    """Energy per run and per metre (the cost of transport) per terrain (Figs. 18–19)."""
+    plt = pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    for ax, (column, title) in zip(axes.flat, ENERGY_PANELS, strict=True):
+        _bars_per_terrain(ax, groups, terrains, column)
+        ax.set_title(title)
+    axes.flat[0].legend(fontsize=8)
+    fig.suptitle("Mechanical energy Σ|τ·ω|·dt per terrain, mean ± std over seeds")
+    atomic_savefig(fig, path)
+
+
 def _first_traces(runs: Sequence[RunInfo], terrain: str) -> list[tuple[RunInfo, Any]]:
     """(run, trace) of each run's evaluation episode 0 on ``terrain``, where stored."""
     from .evaluation import Trace
@@ -767,6 +785,7 @@ def compare_runs(
     if terrains:
         _plot_speed(groups, terrains, out / "speed_per_terrain.png")
         _plot_stability(groups, terrains, out / "stability_per_terrain.png")
+        _plot_energy(groups, terrains, out / "energy_per_terrain.png")
         traces = _stored_traces(groups, terrains)
         trajectories_drawn = _plot_trajectories(traces, out / "trajectories.png")
         gait_drawn = _plot_gait(traces, out / "gait_flat.png")
@@ -922,6 +941,7 @@ def compare_runs(
                 t_cols,
             )
         )
+        md.append("\n![energy per terrain](energy_per_terrain.png)\n")
         md.append(
             "\nEnergy = Σ|τ·ω|·dt over a run (it ends at a fall); per metre = all runs' "
             "energy over all runs' forward distance (the cost of transport), blank where "
