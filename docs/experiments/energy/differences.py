@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from htssac.evaluation import TERRAINS
 from htssac.fileio import atomic_write_csv
 from htssac.outputs import markdown_table
 from htssac.report import difference_ci80, mean_std, read_run
@@ -24,7 +25,6 @@ COLUMNS = {
     "fall_rate": ("fall rate", 2),
     "energy_per_m": ("J/m", 0),
 }
-TERRAINS = ("flat", "slope", "stairs", "rough")
 
 
 def main() -> None:
