@@ -160,6 +160,10 @@ def test_a_group_reuses_the_runs_of_another_campaign(tmp_path):
         ("eval_steps = 500\n[[group]]\nalgos = 'sac'\n", "eval_steps set without eval_terrains"),
         ("[[group]]\nalgos = 'sac'\nseeds = 0.5\n", "group 1: expected a comma-separated"),
         ("[[group]]\nalgos = 'sac'\nterrains = { a = 1 }\n", "group 1: expected a comma"),
+        (
+            "report_baseline = 'SAC h16'\n[[group]]\nalgos = 'sac'\n",
+            r"report_baseline 'SAC h16' is none of the campaign's methods: 'SAC'",
+        ),
     ],
 )
 def test_a_bad_campaign_file_is_refused_with_its_name(tmp_path, text, match):
@@ -175,6 +179,7 @@ def test_the_sweep_command_takes_a_campaign_a_run_at_a_time(tmp_path, capsys):
 
     text = TWO_GROUPS.replace('seeds = "0-1"', 'seeds = "0"').replace("{ a = 1 }", "{ g = 9.0 }")
     text = text.replace(", env_options = { b = 2 }", "")
+    text = 'report_baseline = "SAC h16"\n' + text
     # Pendulum has no terrains to be evaluated on: its runs are stored unevaluated
     unevaluated = 'eval_terrains = "flat"\neval_episodes = 2\neval_steps = 10\n'
     assert unevaluated in text
@@ -195,6 +200,10 @@ def test_the_sweep_command_takes_a_campaign_a_run_at_a_time(tmp_path, capsys):
     assert session["step"] == 0 and session["cpu"]  # where its minutes were spent, kept
     assert json.loads((store / "runs" / "sac-flat-s0" / "config.json").read_text())["gamma"] == 0.98
     assert "sac-flat-s0" in (store / "report" / "report.md").read_text()
+    assert "no run of the report's baseline 'SAC h16' yet" in capsys.readouterr().out
+    assert json.loads((store / "report" / "report.json").read_text())["baseline"] is None
+    assert cli.main(args) == 0  # the second run: the report compares against it
+    assert json.loads((store / "report" / "report.json").read_text())["baseline"] == "SAC h16"
 
 
 @pytest.mark.parametrize(
@@ -224,6 +233,9 @@ def test_the_shipped_campaigns_load(name, runs):
     pytest.importorskip("pybullet")  # the recipe's environment options are validated
     campaign = load_campaign(ROOT / "docs" / "experiments" / name)
     assert len(campaign.specs) == runs
+    # the reports compare Reward 2 with Reward 1, and each width with the 256 of `methods`
+    baselines = {"energy": "HTS-SAC dx", "network-size": "TD-SAC h256"}
+    assert campaign.report_baseline == baselines.get(name)
     confirms = name == "confirm-best"
     assert campaign.evaluate is not None
     assert campaign.evaluate["checkpoint"] == ("confirmed" if confirms else "best")

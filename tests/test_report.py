@@ -191,15 +191,59 @@ def test_compare_states_hts_sac_minus_sac_per_terrain(tmp_path):
     runs = [fake_run(tmp_path, "hts-sac", s, 900, 0.40 + 0.02 * s) for s in range(3)]
     runs += [fake_run(tmp_path, "sac", s, 880, 0.30 + 0.04 * s) for s in range(2)]
     data = compare_runs(runs, tmp_path / "report")
-    flat = next(r for r in data["hts_minus_sac"] if r["terrain"] == "flat")
-    assert flat["difference"] == pytest.approx(0.42 - 0.32)
-    assert flat["ci80_low"] < flat["difference"] < flat["ci80_high"]
-    assert (flat["n_hts_sac"], flat["n_sac"]) == (3, 2)
+    assert data["baseline"] == "SAC"
+    flat = next(r for r in data["differences"] if r["terrain"] == "flat")
+    assert (flat["method"], flat["baseline"]) == ("HTS-SAC", "SAC")
+    assert flat["speed_diff"] == pytest.approx(0.42 - 0.32)
+    assert flat["speed_ci80_low"] < flat["speed_diff"] < flat["speed_ci80_high"]
+    assert (flat["n"], flat["n_baseline"]) == (3, 2)
+    # energy per metre is 40 + seed: means 41 and 40.5
+    assert flat["energy_per_m_diff"] == pytest.approx(0.5)
+    assert flat["fall_rate_diff"] == 0.0
     md = (tmp_path / "report" / "report.md").read_text()
-    assert "HTS-SAC − SAC" in md and "80% interval" in md
-    assert (tmp_path / "report" / "hts_minus_sac.csv").is_file()
-    # a report without both methods has no such section
-    assert compare_runs(runs[:3], tmp_path / "only-hts")["hts_minus_sac"] == []
+    assert "## Each method − SAC, per terrain" in md and "80% interval" in md
+    assert "| HTS-SAC | flat | 3 vs 2 | +0.10 [" in md
+    with open(tmp_path / "report" / "differences.csv", newline="") as fh:
+        assert len(list(csv.DictReader(fh))) == len(TERRAINS)
+    # a report without a second method has no such section
+    alone = compare_runs(runs[:3], tmp_path / "only-hts")
+    assert alone["differences"] == [] and alone["baseline"] is None
+    assert "Each method −" not in (tmp_path / "only-hts" / "report.md").read_text()
+
+
+def test_compare_takes_any_method_as_the_baseline(tmp_path, capsys):
+    def variant(tag, seed, speed):
+        run = fake_run(tmp_path / tag, "td-sac", seed, 800, speed)
+        atomic_write_json(run / "run.json", {"tag": tag})
+        return run
+
+    runs = [variant("h128", s, 1.0 + 0.1 * s) for s in range(2)]
+    runs += [variant("h256", s, 0.5 + 0.1 * s) for s in range(2)]
+    runs += [variant("h512", 0, 0.2)]
+    data = compare_runs(runs, tmp_path / "report", baseline="TD-SAC h256")
+    rows = {(r["method"], r["terrain"]): r for r in data["differences"]}
+    assert {method for method, _ in rows} == {"TD-SAC h128", "TD-SAC h512"}
+    assert rows["TD-SAC h128", "flat"]["speed_diff"] == pytest.approx(0.5)
+    one_seed = rows["TD-SAC h512", "flat"]
+    assert one_seed["speed_diff"] == pytest.approx(0.2 - 0.55)
+    assert math.isnan(one_seed["speed_ci80_low"])  # one seed a side: no interval
+    md = (tmp_path / "report" / "report.md").read_text()
+    assert "## Each method − TD-SAC h256, per terrain" in md
+    assert "| TD-SAC h512 | flat | 1 vs 2 | -0.35 |" in md
+    with pytest.raises(ValueError, match=r"baseline 'TD-SAC' is not a method.*'TD-SAC h256'"):
+        compare_runs(runs, tmp_path / "bad", baseline="TD-SAC")
+    assert not (tmp_path / "bad").exists()  # refused before anything is written
+
+    from htssac import cli
+
+    rep = tmp_path / "cli"
+    assert (
+        cli.main(["compare", *map(str, runs), "--out", str(rep), "--baseline", "TD-SAC h128"]) == 0
+    )
+    assert json.loads((rep / "report.json").read_text())["baseline"] == "TD-SAC h128"
+    assert cli.main(["compare", *map(str, runs), "--out", str(rep), "--baseline", "SAC"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "baseline 'SAC' is not a method" in err
 
 
 def _edit_csv(path, edit):

@@ -13,6 +13,8 @@ session (``--max-runs``)::
     eval_steps = 1000
     eval_checkpoint = "best"                  # or "latest" (the default), or "confirmed"
                                               # (htssac confirm; needs keep_epochs = true)
+    report_baseline = "TD-SAC h256"           # the report compares each method with this
+                                              # one (a group's label; default: SAC)
 
     [set]                                     # config overrides for every group
     env_options = { w_v = 100.0 }             # env_options merge key by key
@@ -59,7 +61,7 @@ from .sweep import RunSpec, plan_runs
 CAMPAIGN_FILE = "campaign.toml"
 
 _TOP_KEYS = {"title", "config", "total_steps", "eval_terrains", "eval_episodes", "eval_steps",
-             "eval_checkpoint", "set", "group"}  # fmt: skip
+             "eval_checkpoint", "report_baseline", "set", "group"}  # fmt: skip
 _GROUP_KEYS = {"algos", "seeds", "terrains", "layout", "tag", "total_steps", "set", "reuse"}
 
 
@@ -71,6 +73,7 @@ class Campaign:
     title: str
     specs: list[RunSpec]
     evaluate: dict[str, Any] | None
+    report_baseline: str | None = None  # the method the report compares the others with
 
     @property
     def store(self) -> Path:
@@ -159,7 +162,17 @@ def _load(path: Path, cpus_per_run: float | None, chain: tuple[Path, ...]) -> Ca
     twice = sorted({n for n in names if names.count(n) > 1})
     if twice:
         raise ValueError(f"{path}: two groups plan the same run(s) {twice}; give one a tag")
-    return Campaign(path, str(data.get("title", here.name)), specs, evaluate)
+    baseline = data.get("report_baseline")
+    if baseline is not None:
+        from .report import group_label
+
+        labels = sorted({group_label(s.algo, s.tag) for s in specs})
+        if baseline not in labels:
+            raise ValueError(
+                f"{path}: report_baseline {baseline!r} is none of the campaign's methods: "
+                + ", ".join(repr(label) for label in labels)
+            )
+    return Campaign(path, str(data.get("title", here.name)), specs, evaluate, baseline)
 
 
 def _reusing(

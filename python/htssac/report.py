@@ -3,7 +3,8 @@
 :func:`compare_runs` reads run folders (``config.json``, ``metrics.csv``,
   ``status.json``, ``eval/summary.csv``) and writes one Markdown report (plus a small
   HTML twin) with the paper's cross-method views: reward curves with 80% confidence bands
-  (Fig. 6), final rewards (Table 3), speed per terrain (Fig. 10), HTS-SAC − SAC with its
+  (Fig. 6), final rewards (Table 3), speed per terrain (Fig. 10), each method − a
+  baseline (HTS-SAC − SAC by default) in speed, fall rate and energy per metre with its
   80% interval, fall rate, peak roll and pitch, yaw-angle MSE and Y deviation (Table 5,
   also as bars), paths and heading of each run's evaluation episode 0 (Figs. 11–13) and
   its foot contacts on flat (Fig. 14) from the stored traces, energy and energy per metre
@@ -97,6 +98,12 @@ def algo_label(algo: str) -> str:
     return ALGO_LABELS.get(key, str(algo).upper())
 
 
+def group_label(algo: str, tag: str = "") -> str:
+    """The method a run is reported as: the algorithm, and its variant if any
+    (``td-sac``, ``h256`` → ``TD-SAC h256``)."""
+    return algo_label(algo) + (f" {tag}" if tag else "")
+
+
 @dataclass
 class RunInfo:
     """What :func:`compare_runs` knows about one run folder."""
@@ -120,8 +127,8 @@ class RunInfo:
 
     @property
     def label(self) -> str:
-        """The group the run is reported in: the algorithm, and its variant if any."""
-        return algo_label(self.algo) + (f" {self.tag}" if self.tag else "")
+        """The group the run is reported in (:func:`group_label`)."""
+        return group_label(self.algo, self.tag)
 
     def series(self, column: str) -> tuple[np.ndarray, np.ndarray]:
         """(steps, values) of one ``metrics.csv`` column, its finite points only."""
@@ -491,15 +498,15 @@ def _plot_stability(
     groups: Mapping[str, list[RunInfo]], terrains: Sequence[str], path: Path
 ) -> None:
     """Fall rate, yaw MSE, Y deviation and Y variance per terrain (Table 5 as bars)."""
-    plt = pyplot()
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7))
-    for ax, (column, title) in zip(axes.flat, STABILITY_PANELS, strict=True):
-        _bars_per_terrain(ax, groups, terrains, column)
-        ax.set_title(title)
-    axes.flat[0].set_ylim(0.0, 1.05)
-    axes.flat[0].legend(fontsize=8)
-    fig.suptitle("Fall rate and heading/lateral errors per terrain, mean ± std over seeds")
-    atomic_savefig(fig, path)
+    _plot_panels(
+        groups,
+        terrains,
+        path,
+        STABILITY_PANELS,
+        (2, 2),
+        "Fall rate and heading/lateral errors per terrain, mean ± std over seeds",
+        ylims={"fall_rate": (0.0, 1.05)},
+    )
 
 
 ENERGY_PANELS = (
@@ -510,13 +517,38 @@ ENERGY_PANELS = (
 
 def _plot_energy(groups: Mapping[str, list[RunInfo]], terrains: Sequence[str], path: Path) -> None:
     """Energy per run and per metre (the cost of transport) per terrain (Figs. 18–19)."""
+    _plot_panels(
+        groups,
+        terrains,
+        path,
+        ENERGY_PANELS,
+        (1, 2),
+        "Mechanical energy Σ|τ·ω|·dt per terrain, mean ± std over seeds",
+    )
+
+
+def _plot_panels(
+    groups: Mapping[str, list[RunInfo]],
+    terrains: Sequence[str],
+    path: Path,
+    panels: Sequence[tuple[str, str]],
+    grid: tuple[int, int],
+    title: str,
+    ylims: Mapping[str, tuple[float, float]] | None = None,
+) -> None:
+    """A figure of one :func:`_bars_per_terrain` panel per ``(column, title)`` of
+    ``panels`` on a ``grid`` of (rows, columns), the legend in the first, saved to ``path``;
+    ``ylims``: a column's fixed y range."""
     plt = pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
-    for ax, (column, title) in zip(axes.flat, ENERGY_PANELS, strict=True):
+    rows, cols = grid
+    fig, axes = plt.subplots(rows, cols, figsize=(11, 3.5 * rows + 0.7))
+    for ax, (column, panel_title) in zip(axes.flat, panels, strict=True):
         _bars_per_terrain(ax, groups, terrains, column)
-        ax.set_title(title)
+        ax.set_title(panel_title)
+        if ylims and column in ylims:
+            ax.set_ylim(*ylims[column])
     axes.flat[0].legend(fontsize=8)
-    fig.suptitle("Mechanical energy Σ|τ·ω|·dt per terrain, mean ± std over seeds")
+    fig.suptitle(title)
     atomic_savefig(fig, path)
 
 
@@ -625,10 +657,14 @@ def compare_runs(
     run_dirs: Sequence[str | os.PathLike[str]],
     out_dir: str | os.PathLike[str],
     title: str = "htssac comparison",
+    baseline: str | None = None,
 ) -> dict[str, Any]:
     """Write ``out_dir/report.md`` (+ ``report.html``, ``report.json``, CSV tables, PNGs).
 
-    Every run folder is listed, whatever its state.  Returns the report's data.
+    Every run folder is listed, whatever its state.  ``baseline``: the method (a group
+    label, e.g. ``"SAC"`` or ``"TD-SAC h256"``) that every other one is compared with,
+    per terrain, with Welch's 80% interval; by default SAC where the runs hold it and
+    another method.  Returns the report's data.
     """
     if not run_dirs:
         raise ValueError("compare needs at least one run folder")
@@ -638,9 +674,10 @@ def compare_runs(
     for run in runs:
         if run.name in dups:
             run.name = f"{run.path.parent.name}/{run.path.name}"
+    groups = _groups(runs)
+    baseline = _baseline(groups, baseline)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    groups = _groups(runs)
     terrains = _terrains(runs)
 
     # ---- runs table
@@ -742,26 +779,10 @@ def compare_runs(
         atomic_write_csv(out / "energy.csv", energy_raw, raw_cols)
         atomic_write_csv(out / "energy_per_metre.csv", cot_raw, raw_cols)
 
-    # ---- the paper's question: HTS-SAC − SAC per terrain
-    diff_rows = []
-    if terrains and "HTS-SAC" in groups and "SAC" in groups:
-        for terrain in terrains:
-            hts = [r.eval_value(terrain, "speed_mean") for r in groups["HTS-SAC"]]
-            sac = [r.eval_value(terrain, "speed_mean") for r in groups["SAC"]]
-            diff, low, high = difference_ci80(hts, sac)
-            diff_rows.append(
-                {
-                    "terrain": terrain,
-                    "hts_sac": mean_std(hts)[0],
-                    "sac": mean_std(sac)[0],
-                    "difference": diff,
-                    "ci80_low": low,
-                    "ci80_high": high,
-                    "n_hts_sac": mean_std(hts)[2],
-                    "n_sac": mean_std(sac)[2],
-                }  # fmt: skip
-            )
-        atomic_write_csv(out / "hts_minus_sac.csv", diff_rows, list(diff_rows[0]))
+    # ---- the paper's question, HTS-SAC − SAC, or any method against a baseline
+    diff_rows = _difference_rows(groups, terrains, baseline) if terrains and baseline else []
+    if diff_rows:
+        atomic_write_csv(out / "differences.csv", diff_rows, _difference_columns())
 
     # ---- issue 14's question: does each method walk on flat, and how soon
     walk_rows = _walking_rows(groups)
@@ -878,27 +899,13 @@ def compare_runs(
             "not converge there).\n"
         )
         if diff_rows:
-            md.append("\n## HTS-SAC − SAC, speed per terrain (m/s)\n")
+            md.append(f"\n## Each method − {baseline}, per terrain\n")
+            md.append(_difference_table(diff_rows))
             md.append(
-                markdown_table(
-                    [
-                        {**row, "80% interval": _interval(row["ci80_low"], row["ci80_high"])}
-                        for row in diff_rows
-                    ],
-                    [
-                        "terrain",
-                        "hts_sac",
-                        "sac",
-                        "difference",
-                        "80% interval",
-                        "n_hts_sac",
-                        "n_sac",
-                    ],
-                )
-            )
-            md.append(
-                "\nDifference of the mean speeds over seeds with Welch's 80% interval; an "
-                "interval that holds 0 does not tell the methods apart.\n"
+                f"\nDifference of the means over seeds (method − {baseline}) with Welch's "
+                "80% interval, of the speed, the fall rate and the energy per metre; an "
+                "interval that holds 0 does not tell the two apart. – where a side has no "
+                "value; no interval where a side has one seed.\n"
             )
         md.append("\n## Fall rate per terrain\n")
         md.append("![fall rate and errors per terrain](stability_per_terrain.png)\n\n")
@@ -965,13 +972,91 @@ def compare_runs(
         "y_variance": yvar_raw,
         "energy": energy_raw,
         "energy_per_metre": cot_raw,
-        "hts_minus_sac": diff_rows,
+        "baseline": baseline,
+        "differences": diff_rows,
         "walking": walk_rows,
         "input_width": width_rows,
         "terrains": terrains,
     }
     atomic_write_json(out / "report.json", data)
     return data
+
+
+# evaluation column → (its name in the difference table's CSV, its header, decimals shown)
+DIFFERENCE_COLUMNS = (
+    ("speed_mean", "speed", "speed (m/s)", 2),
+    ("fall_rate", "fall_rate", "fall rate", 2),
+    ("energy_per_m", "energy_per_m", "energy per metre (J/m)", 0),
+)
+
+
+def _baseline(groups: Mapping[str, list[RunInfo]], baseline: str | None) -> str | None:
+    """The method the others are compared with: ``baseline``, checked, or SAC if present."""
+    if baseline is None:
+        return "SAC" if "SAC" in groups and len(groups) > 1 else None
+    if baseline not in groups:
+        raise ValueError(
+            f"baseline {baseline!r} is not a method of these runs; they hold: "
+            + ", ".join(repr(label) for label in groups)
+        )
+    return baseline
+
+
+def _difference_columns() -> list[str]:
+    stats = ("", "_baseline", "_diff", "_ci80_low", "_ci80_high")
+    keys = [f"{key}{stat}" for _, key, _, _ in DIFFERENCE_COLUMNS for stat in stats]
+    return ["method", "baseline", "terrain", "n", "n_baseline", *keys]
+
+
+def _difference_rows(
+    groups: Mapping[str, list[RunInfo]], terrains: Sequence[str], baseline: str
+) -> list[dict[str, Any]]:
+    """Per other method and terrain: each :data:`DIFFERENCE_COLUMNS` mean, the baseline's,
+    and their difference with Welch's 80% interval (:func:`difference_ci80`)."""
+    rows = []
+    base = groups[baseline]
+    for label, runs in groups.items():
+        if label == baseline:
+            continue
+        for terrain in terrains:
+            row: dict[str, Any] = {"method": label, "baseline": baseline, "terrain": terrain}
+            for column, key, _, _ in DIFFERENCE_COLUMNS:
+                a = [r.eval_value(terrain, column) for r in runs]
+                b = [r.eval_value(terrain, column) for r in base]
+                (row[key], _, row["n"]), (row[f"{key}_baseline"], _, row["n_baseline"]) = (
+                    mean_std(a),
+                    mean_std(b),
+                )
+                diff, low, high = difference_ci80(a, b)
+                row[f"{key}_diff"], row[f"{key}_ci80_low"], row[f"{key}_ci80_high"] = (
+                    diff,
+                    low,
+                    high,
+                )
+            rows.append(row)
+    return rows
+
+
+def _difference_table(rows: Sequence[Mapping[str, Any]]) -> str:
+    def shown(row: Mapping[str, Any], key: str, digits: int) -> str:
+        diff, low, high = (row[f"{key}{s}"] for s in ("_diff", "_ci80_low", "_ci80_high"))
+        if not math.isfinite(diff):
+            return "–"
+        if not (math.isfinite(low) and math.isfinite(high)):
+            return f"{diff:+.{digits}f}"
+        return f"{diff:+.{digits}f} [{low:+.{digits}f}, {high:+.{digits}f}]"
+
+    headers = [header for _, _, header, _ in DIFFERENCE_COLUMNS]
+    table = [
+        {
+            "method": row["method"],
+            "terrain": row["terrain"],
+            "seeds": f"{row['n']} vs {row['n_baseline']}",
+            **{h: shown(row, key, d) for (_, key, h, d) in DIFFERENCE_COLUMNS},
+        }
+        for row in rows
+    ]
+    return markdown_table(table, ["method", "terrain", "seeds", *headers])
 
 
 def _table_pair(

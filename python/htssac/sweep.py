@@ -306,6 +306,7 @@ def run_sweep(
     max_runs: int | None = None,
     dry_run: bool = False,
     only: Sequence[str] | None = None,
+    report_baseline: str | None = None,
 ) -> dict[str, Any]:
     """Run ``specs`` as Ray tasks into ``out_dir``; returns (and writes) the sweep summary.
 
@@ -316,7 +317,9 @@ def run_sweep(
     ``ship_code``: with ``address``, upload this ``htssac`` package to the cluster's
     workers (Ray runtime environment ``py_modules``) instead of relying on an install
     there.  Run folders must be on storage that the driver and the workers share.
-    ``store``: a results store (see the module doc); its report is rebuilt at the end.
+    ``store``: a results store (see the module doc); its report is rebuilt at the end,
+    comparing each method with ``report_baseline`` (a method's label, see
+    :func:`htssac.report.compare_runs`) once the store holds a run of it.
     ``max_runs``: train at most this many of the runs still to do, in plan order (the
     others are ``"later"``: the next call takes them).
     ``only``: run-name patterns (shell wildcards, e.g. ``"ppo-*"``); only the runs still to
@@ -480,9 +483,18 @@ def run_sweep(
     summary = _write_summary(out, specs, results, wall=time.time() - t0)
     stored = store.run_dirs() if store is not None else []
     if stored:
-        from .report import compare_runs
+        from .report import compare_runs, read_run
 
-        compare_runs(stored, store.report_dir, title=f"htssac: {store.root.name}")
+        if report_baseline not in {read_run(p).label for p in stored}:
+            if report_baseline is not None:
+                say(f"store: no run of the report's baseline {report_baseline!r} yet")
+            report_baseline = None
+        compare_runs(
+            stored,
+            store.report_dir,
+            title=f"htssac: {store.root.name}",
+            baseline=report_baseline,
+        )
         say(f"store: {len(stored)} run(s) in {store.runs_dir}; report {store.report_dir}")
     counts = summary["counts"]
     say(

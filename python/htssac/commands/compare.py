@@ -9,13 +9,15 @@ from htssac.evaluation import MAX_WALKING_FALL_RATE, WALK_SPEED
 from htssac.store import ResultsStore, is_store
 from htssac.training.run_folder import CONFIG_FILE, METRICS_FILE
 
-HELP = "compare runs: reward curves (80%% bands), per-terrain tables, HTS-SAC - SAC, does it walk"
+HELP = "compare runs: reward curves (80%% bands), per-terrain tables, X - baseline, does it walk"
 DESCRIPTION = (
     "Read run folders (config.json, metrics.csv, status.json, eval/summary.csv) and write "
     "REPORT_DIR/report.md (and report.html) with reward curves and 80% confidence bands "
     "over seeds (Fig. 6), speed per terrain (Fig. 10), yaw-angle MSE (Table 5), fall rates, "
     "peak roll and pitch, "
-    "energy, final rewards (Table 3), HTS-SAC - SAC with its 80% interval, and whether each "
+    "energy, final rewards (Table 3), each method - a baseline method (--baseline; SAC by "
+    "default) in speed, fall rate and energy per metre with Welch's 80% interval, and "
+    "whether each "
     f"method walks on flat (mean speed >= {WALK_SPEED} m/s, mean fall rate <= "
     f"{MAX_WALKING_FALL_RATE:.0%}) with its time to walk and its training-time evaluations "
     "(speed and walk rate against steps), plus CSV tables. Every run is "
@@ -61,12 +63,18 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--out", required=True, help="report folder")
     parser.add_argument("--title", default="htssac comparison", help="report title")
+    parser.add_argument(
+        "--baseline",
+        metavar="METHOD",
+        help="the method every other one is compared with per terrain, as the report names "
+        "it (e.g. 'SAC', 'TD-SAC h256', 'HTS-SAC dx'); default: SAC, where the runs hold it",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     from htssac.report import compare_runs
 
     runs = expand_run_dirs(args.runs)
-    compare_runs(runs, args.out, title=args.title)
+    compare_runs(runs, args.out, title=args.title, baseline=args.baseline)
     print(f"compare: {len(runs)} run(s) → {Path(args.out) / 'report.md'}")
     return 0

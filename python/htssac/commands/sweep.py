@@ -148,6 +148,7 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"with --campaign the campaign file gives the runs; drop {flags}")
         campaign = load_campaign(args.campaign, cpus_per_run=args.cpus_per_run)
         specs, evaluate, store = campaign.specs, campaign.evaluate, campaign.store
+        report_baseline = campaign.report_baseline
         if args.gpus_per_run > 0:
             specs = [on_gpu(spec) for spec in specs]
     else:
@@ -155,6 +156,7 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError("give --algos (e.g. sac,hts-sac) or --campaign FILE")
         specs, evaluate = _plan_from_options(args), _evaluate_from_options(args)
         store = getattr(args, "store", None)
+        report_baseline = None
     summary = run_sweep(
         args.out,
         specs,
@@ -168,6 +170,7 @@ def run(args: argparse.Namespace) -> int:
         max_runs=max_runs,
         dry_run=args.dry_run,
         only=args.only.split(",") if getattr(args, "only", None) is not None else None,
+        report_baseline=report_baseline,
     )
     return 1 if summary["counts"].get("failed") else 0
 
