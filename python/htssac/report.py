@@ -1023,16 +1023,12 @@ def _difference_rows(
             for column, key, _, _ in DIFFERENCE_COLUMNS:
                 a = [r.eval_value(terrain, column) for r in runs]
                 b = [r.eval_value(terrain, column) for r in base]
-                (row[key], _, row["n"]), (row[f"{key}_baseline"], _, row["n_baseline"]) = (
-                    mean_std(a),
-                    mean_std(b),
-                )
+                row[key], row[f"{key}_baseline"] = mean_std(a)[0], mean_std(b)[0]
+                if column == "speed_mean":  # the seeds evaluated on this terrain
+                    row["n"], row["n_baseline"] = mean_std(a)[2], mean_std(b)[2]
                 diff, low, high = difference_ci80(a, b)
-                row[f"{key}_diff"], row[f"{key}_ci80_low"], row[f"{key}_ci80_high"] = (
-                    diff,
-                    low,
-                    high,
-                )
+                row[f"{key}_diff"], row[f"{key}_ci80_low"] = diff, low
+                row[f"{key}_ci80_high"] = high
             rows.append(row)
     return rows
 
