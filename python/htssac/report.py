@@ -336,12 +336,6 @@ def mean_std(values: Iterable[float]) -> tuple[float, float, int]:
     return float(vals.mean()), std, int(vals.size)
 
 
-def _interval(low: float, high: float, digits: int = 3) -> str:
-    if not (math.isfinite(low) and math.isfinite(high)):
-        return "– (needs 2 seeds a side)"
-    return f"[{low:.{digits}f}, {high:.{digits}f}]"
-
-
 def _fmt_pm(mean: float, std: float, n: int, digits: int = 3) -> str:
     if n == 0 or not math.isfinite(mean):
         return "–"
@@ -1023,9 +1017,9 @@ def _difference_rows(
             for column, key, _, _ in DIFFERENCE_COLUMNS:
                 a = [r.eval_value(terrain, column) for r in runs]
                 b = [r.eval_value(terrain, column) for r in base]
-                row[key], row[f"{key}_baseline"] = mean_std(a)[0], mean_std(b)[0]
+                (row[key], _, n), (row[f"{key}_baseline"], _, n_base) = mean_std(a), mean_std(b)
                 if column == "speed_mean":  # the seeds evaluated on this terrain
-                    row["n"], row["n_baseline"] = mean_std(a)[2], mean_std(b)[2]
+                    row["n"], row["n_baseline"] = n, n_base
                 diff, low, high = difference_ci80(a, b)
                 row[f"{key}_diff"], row[f"{key}_ci80_low"] = diff, low
                 row[f"{key}_ci80_high"] = high
