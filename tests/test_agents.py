@@ -181,6 +181,38 @@ def test_off_policy_update_changes_parameters_and_state_roundtrip(cls, encoder):
     np.testing.assert_allclose(agent.act(x, True), clone.act(x, True))
 
 
+@pytest.mark.parametrize("cls", [SAC, TD3, DDPG])
+def test_policy_average_is_an_average_of_the_actor_and_is_the_deployed_policy(cls):
+    torch.manual_seed(1)
+    layout = HistoryLayout(NAMES, (3, 1, 2, 1))
+    low, high = -np.ones(2, np.float32), np.ones(2, np.float32)
+    agent = cls(layout, 2, low, high, hidden_sizes=(16, 16), policy_average=0.9)
+    b = _batch(layout)
+    for _ in range(3):
+        before = [p.clone() for p in agent.actor_average.parameters()]
+        agent.update(b)
+        for old, new, weight in zip(
+            before, agent.actor_average.parameters(), agent.actor.parameters(), strict=True
+        ):
+            torch.testing.assert_close(new, 0.9 * old + 0.1 * weight)
+    x = np.linspace(-1, 1, layout.width, dtype=np.float32)
+    obs = torch.as_tensor(x).unsqueeze(0)
+    with torch.no_grad():
+        average = agent.actor_average.deterministic(obs)[0].numpy()
+        online = agent.actor.deterministic(obs)[0].numpy()
+    np.testing.assert_allclose(agent.act(x, deterministic=True), average, rtol=1e-6)
+    assert not np.allclose(average, online)
+    full = cls(layout, 2, low, high, hidden_sizes=(16, 16), policy_average=0.9)
+    full.load_state_dict(agent.state_dict())  # training continues with both
+    np.testing.assert_allclose(full.act(x, True), average, rtol=1e-6)
+    torch.testing.assert_close(list(full.actor.parameters()), list(agent.actor.parameters()))
+    policy = cls(layout, 2, low, high, hidden_sizes=(16, 16))  # a plain agent loads the policy
+    policy.load_state_dict(agent.state_dict(), policy_only=True)
+    np.testing.assert_allclose(policy.act(x, True), average, rtol=1e-6)
+    with pytest.raises(ValueError, match="policy_average"):
+        cls(layout, 2, low, high, hidden_sizes=(16, 16), policy_average=1.0)
+
+
 @pytest.mark.parametrize("cls", [SAC, TD3])
 def test_bf16_precision_updates_in_fp32_state(cls):
     layout = HistoryLayout(NAMES, (3, 1, 2, 1))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import csv
 import json
 import os
@@ -86,6 +87,8 @@ def test_toml_and_overrides(tmp_path):
         ({"utd": 0.0}, "utd must be positive"),
         ({"utd": 0.001}, "at least one update per block"),
         ({"algo": "td3", "critic_layer_norm": True}, "critic_layer_norm is a SAC option"),
+        ({"policy_average": 1.0}, r"policy_average must be in \[0, 1\)"),
+        ({"algo": "ppo", "policy_average": 0.9}, "option of the replay agents"),
     ],
 )
 def test_bad_config_is_one_clear_error_before_training(tmp_path, kw, match):
@@ -211,6 +214,7 @@ def _snapshot(run: Path) -> dict[str, bytes]:
         ({"hidden_sizes": (64, 64)}, r"cannot change \['hidden_sizes'\]"),
         ({"seed": 3}, r"cannot change \['seed'\]"),
         ({"env_options": {"g": 5.0}}, r"cannot change \['env_options'\]"),
+        ({"policy_average": 0.9}, r"cannot change \['policy_average'\]"),
         ({"total_steps": 100}, "already at step 200, beyond total_steps=100"),
         ({"lr": float("nan")}, "lr must be finite"),
     ],
@@ -240,6 +244,37 @@ def test_utd_sets_the_updates_per_block_and_survives_resume(tmp_path, monkeypatc
     assert len(calls) == 5 * 100
     with pytest.raises(ValueError, match="critic_layer_norm"):  # a different network
         train(saved.with_overrides({"critic_layer_norm": False}), tmp_path / "run", True)
+
+
+def test_policy_average_is_the_policy_a_run_evaluates_and_saves(tmp_path):
+    """With policy_average the saved policies (latest, best, every kept epoch) are the
+    average of the actor's weights, not the actor, and a resume continues the average."""
+    import torch
+
+    from htssac.training import checkpoint as ck
+    from htssac.training import load_epoch_policy
+
+    run = tmp_path / "run"
+    cfg = quick(total_steps=200, policy_average=0.9, keep_epochs=True)
+    train(cfg, run)
+    state = ck.load_torch(run / "checkpoints" / "latest.pt")
+    saved = state["agent"]["modules"]
+    assert any(
+        not torch.equal(saved["actor"][k], v) for k, v in saved["actor_average"].items()
+    )  # the average lags the actor
+    obs = np.linspace(-1, 1, 3 * 5, dtype=np.float32).reshape(5, 3)
+    policy = load_policy(run, checkpoint="latest")
+    reference = copy.deepcopy(policy._agent.actor)
+    reference.load_state_dict(saved["actor_average"])
+    with torch.no_grad():
+        want = reference.deterministic(torch.as_tensor(obs)).numpy()
+    np.testing.assert_allclose(policy(obs), want, rtol=1e-6)
+    # the one epoch, at step 200: its kept policy and best.pt are the latest average too
+    np.testing.assert_allclose(load_epoch_policy(run, 200)(obs), want, rtol=1e-6)
+    np.testing.assert_allclose(load_policy(run, checkpoint="best")(obs), want, rtol=1e-6)
+    assert train(cfg.with_overrides({"total_steps": 300}), run, True)["step"] == 300
+    resumed = ck.load_torch(run / "checkpoints" / "latest.pt")["agent"]["modules"]
+    assert "actor_average" in resumed
 
 
 def test_resuming_a_finished_run_is_a_no_op(tmp_path, capsys):

@@ -31,6 +31,7 @@ class DDPG(TD3):
         encoder: str = "flat",
         device: str | torch.device = "cpu",
         precision: str = "fp32",
+        policy_average: float = 0.0,
     ) -> None:
         super().__init__(
             layout,
@@ -49,4 +50,5 @@ class DDPG(TD3):
             encoder=encoder,
             device=device,
             precision=precision,
+            policy_average=policy_average,
         )

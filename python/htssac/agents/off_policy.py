@@ -1,5 +1,6 @@
 """What the replay-based agents (SAC, TD3, DDPG) share: precision, optimisers, Polyak
-averaging, acting on one observation, and saving / loading their state.
+averaging, the deployed policy (the actor, or an average of its weights), acting on one
+observation, and saving / loading their state.
 
 Each agent writes its own losses in one ``_update`` (CleanRL style); this base only wraps
 it (:meth:`OffPolicyAgent.update`) and steps the optimisers.
@@ -8,11 +9,13 @@ it (:meth:`OffPolicyAgent.update`) and steps the optimisers.
 from __future__ import annotations
 
 import contextlib
+import copy
 from typing import Any
 
 import numpy as np
 import torch
 
+from htssac.checks import in_range
 from htssac.choices import PRECISIONS
 
 from .args import check_obs
@@ -23,6 +26,8 @@ class OffPolicyAgent:
     """Common plumbing of the replay-based agents (acting, saving, Polyak steps)."""
 
     actor: torch.nn.Module
+    actor_average: torch.nn.Module | None = None
+    policy_average: float = 0.0
     device: torch.device
     _targets: list[tuple[list[torch.Tensor], list[torch.Tensor]]]
 
@@ -30,6 +35,33 @@ class OffPolicyAgent:
         if precision not in PRECISIONS:
             raise ValueError(f"unknown precision {precision!r}; expected one of {PRECISIONS}")
         self.precision = precision
+
+    def _setup_policy_average(self, rate: float) -> None:
+        """Deploy an exponential moving average of the actor's weights, updated
+        ``θ̄ ← ρ θ̄ + (1 − ρ) θ`` after every update, with ``rate`` ρ in [0, 1); 0 deploys
+        the actor itself.  Why: the deterministic policy of one epoch can fall far more
+        often than the next one's; averaging the last ~1/(1 − ρ) updates' weights removes
+        the jitter of the latest steps (Polyak–Ruppert averaging).  Exploration and the
+        losses still use the actor being trained."""
+        in_range("policy_average", rate, 0.0, 1.0, high_open=True)
+        self.policy_average = float(rate)
+        self.actor_average = None
+        if self.policy_average:
+            self.actor_average = copy.deepcopy(self.actor).requires_grad_(False)
+
+    @property
+    def deployed_actor(self) -> torch.nn.Module:
+        """The actor that deterministic acting, evaluation and saved policies use."""
+        return self.actor if self.actor_average is None else self.actor_average
+
+    @torch.no_grad()
+    def _average_policy(self) -> None:
+        if self.actor_average is None:
+            return
+        for average, weight in zip(
+            self.actor_average.parameters(), self.actor.parameters(), strict=True
+        ):
+            average.lerp_(weight, 1.0 - self.policy_average)
 
     def _amp(self) -> torch.autocast | contextlib.nullcontext:
         """bf16 autocast for the update's matmuls (AMX on recent Xeons, tensor cores on
@@ -67,7 +99,9 @@ class OffPolicyAgent:
         """
         ftz = torch.set_flush_denormal(True)  # False where the CPU has no FTZ/DAZ
         try:
-            return self._update(b)
+            losses = self._update(b)
+            self._average_policy()
+            return losses
         finally:
             if ftz:
                 torch.set_flush_denormal(False)
@@ -103,19 +137,31 @@ class OffPolicyAgent:
     def load_extra_state(self, state: dict[str, Any]) -> None:
         pass
 
+    def _saved_modules(self) -> dict[str, torch.nn.Module]:
+        mods = dict(self.modules())
+        if self.actor_average is not None:
+            mods["actor_average"] = self.actor_average
+        return mods
+
     def state_dict(self) -> dict[str, Any]:
         return {
-            "modules": {k: m.state_dict() for k, m in self.modules().items()},
+            "modules": {k: m.state_dict() for k, m in self._saved_modules().items()},
             "optimizers": {k: o.state_dict() for k, o in self.optimizers().items()},
             "extra": self.extra_state(),
         }
 
     def load_state_dict(self, state: dict[str, Any], policy_only: bool = False) -> None:
-        mods = self.modules()
+        """Load a :meth:`state_dict`; ``policy_only``: only the deployed policy, into both
+        the actor and its average (a full checkpoint's ``actor_average`` where it has one,
+        else its ``actor``, which is what a saved epoch policy holds)."""
         if policy_only:
-            self.actor.load_state_dict(state["modules"]["actor"])
+            saved = state["modules"]
+            weights = saved["actor_average"] if "actor_average" in saved else saved["actor"]
+            self.actor.load_state_dict(weights)
+            if self.actor_average is not None:
+                self.actor_average.load_state_dict(weights)
             return
-        for k, m in mods.items():
+        for k, m in self._saved_modules().items():
             m.load_state_dict(state["modules"][k])
         for k, o in self.optimizers().items():
             o.load_state_dict(state["optimizers"][k])

@@ -104,6 +104,11 @@ class PPO:
     def value(self, obs: np.ndarray) -> torch.Tensor:
         return self.actor.value(torch.as_tensor(obs, dtype=torch.float32, device=self.device))
 
+    @property
+    def deployed_actor(self) -> torch.nn.Module:
+        """The actor that evaluation and saved policies use (PPO keeps no average)."""
+        return self.actor
+
     @torch.inference_mode()
     def act(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
         """Action for one flat history vector (environment scale)."""

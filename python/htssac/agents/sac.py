@@ -7,6 +7,9 @@ One linear :meth:`SAC._update`, every equation once (CleanRL style), with autogr
 * actor   ``mean (α log π(ã|s) − min_i Q_i(s, ã))``, ``ã ~ π(s)`` reparameterised
 * alpha   ``−mean (log α (log π(ã|s) + H̄))`` with target entropy ``H̄ = −dim(A)``
 * Polyak  ``θ' ← ρ θ' + (1 − ρ) θ`` on every target parameter (``lerp_``).
+
+With ``policy_average`` the deterministic policy is an average of the actor's weights
+(:meth:`OffPolicyAgent._setup_policy_average`).
 """
 
 from __future__ import annotations
@@ -48,6 +51,7 @@ class SAC(OffPolicyAgent):
         device: str | torch.device = "cpu",
         precision: str = "fp32",
         critic_layer_norm: bool = False,
+        policy_average: float = 0.0,
     ) -> None:
         self.device, hs = check_common(
             layout, act_dim, act_low, act_high, hidden_sizes, gamma, lr, device
@@ -62,6 +66,7 @@ class SAC(OffPolicyAgent):
         self.actor = SquashedGaussianActor(layout, act_dim, hs, act_low, act_high, encoder).to(
             self.device
         )
+        self._setup_policy_average(policy_average)
         self.critic = EnsembleCritic(
             layout, act_dim, hs, 2, encoder, layer_norm=bool(critic_layer_norm)
         ).to(self.device)
@@ -79,7 +84,7 @@ class SAC(OffPolicyAgent):
         self._targets = [(list(self.critic_target.parameters()), list(self.critic.parameters()))]
 
     def _act(self, x: torch.Tensor, deterministic: bool) -> torch.Tensor:
-        return self.actor.deterministic(x) if deterministic else self.actor.sample(x)[0]
+        return self.deployed_actor.deterministic(x) if deterministic else self.actor.sample(x)[0]
 
     @property
     def alpha(self) -> float:

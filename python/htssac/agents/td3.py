@@ -43,6 +43,7 @@ class TD3(OffPolicyAgent):
         encoder: str = "flat",
         device: str | torch.device = "cpu",
         precision: str = "fp32",
+        policy_average: float = 0.0,
     ) -> None:
         self.device, hs = check_common(
             layout, act_dim, act_low, act_high, hidden_sizes, gamma, lr, device
@@ -59,6 +60,7 @@ class TD3(OffPolicyAgent):
             self.device
         )
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
+        self._setup_policy_average(policy_average)
         self.critic = EnsembleCritic(layout, act_dim, hs, 2 if twin else 1, encoder).to(self.device)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor_opt = self._optim(self.actor.parameters())
@@ -78,8 +80,10 @@ class TD3(OffPolicyAgent):
         ]
 
     def _act(self, x: torch.Tensor, deterministic: bool) -> torch.Tensor:
+        if deterministic:
+            return self.deployed_actor(x)
         a = self.actor(x)
-        if deterministic or self.act_noise == 0:
+        if self.act_noise == 0:
             return a
         scale, bias = self.actor.action_scale, self.actor.action_bias
         a = a + self.act_noise * scale * torch.randn_like(a)

@@ -58,6 +58,9 @@ class TrainConfig:
     auto_entropy: bool = True
     target_entropy: float | None = None
     critic_layer_norm: bool = False  # SAC family: LayerNorm after each hidden critic layer
+    # replay agents: evaluate and save an average of the actor's weights, updated
+    # θ̄ ← ρ θ̄ + (1 − ρ) θ after every update (ρ = policy_average; 0: the actor itself)
+    policy_average: float = 0.0
     # TD3 / DDPG
     act_noise: float = 0.1
     target_noise: float = 0.2
@@ -226,6 +229,10 @@ class TrainConfig:
                 f"utd must be positive and give at least one update per block of "
                 f"update_every={self.update_every} steps, got utd={self.utd}"
             )
+        if not 0.0 <= self.policy_average < 1.0:
+            raise ValueError(f"policy_average must be in [0, 1), got {self.policy_average}")
+        if self.policy_average and self.algo == "ppo":
+            raise ValueError("policy_average is an option of the replay agents; algo is 'ppo'")
         if self.critic_layer_norm and self.algo not in SAC_FAMILY:
             raise ValueError(f"critic_layer_norm is a SAC option; algo is {self.algo!r}")
         if self.algo == "hts-sac" and not self.layout:

@@ -228,7 +228,8 @@ class Epochs:
 
     def _policy_snapshot(self, row: dict) -> dict[str, Any]:
         """This epoch's policy with its ``best_key`` entries, loadable like a checkpoint."""
-        actor = {k: v.detach().cpu().clone() for k, v in self.agent.actor.state_dict().items()}
+        policy = self.agent.deployed_actor.state_dict()
+        actor = {k: v.detach().cpu().clone() for k, v in policy.items()}
         return {
             "algo": self.config.algo,
             "step": self.step,

@@ -32,7 +32,9 @@ def build_agent(config: TrainConfig, layout: HistoryLayout, act_space, device: t
     low, high = np.asarray(act_space.low, np.float32), np.asarray(act_space.high, np.float32)
     common = dict(hidden_sizes=config.hidden_sizes, gamma=config.gamma, lr=config.lr)
     common.update(encoder=config.encoder, device=device)
-    off_policy = dict(polyak=config.polyak, precision=config.precision)
+    off_policy = dict(
+        polyak=config.polyak, precision=config.precision, policy_average=config.policy_average
+    )
     if config.algo in SAC_FAMILY:
         return SAC(
             layout, a_dim, low, high, alpha=config.alpha, **off_policy,

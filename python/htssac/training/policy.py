@@ -49,7 +49,7 @@ class Policy:
             )
         x = torch.as_tensor(obs_vector, device=self._agent.device)
         batched = x.dim() == 2
-        a = self._agent.actor.deterministic(x if batched else x.unsqueeze(0))
+        a = self._agent.deployed_actor.deterministic(x if batched else x.unsqueeze(0))
         a = a.cpu().numpy()
         return a if batched else a[0]
 
@@ -122,5 +122,5 @@ def _load(run_dir: Path, path: Path, checkpoint: str, device: str) -> Policy:
         raise ValueError(
             f"{run_dir}: the checkpoint does not fit its config.json/layout.json ({first})"
         ) from None
-    agent.actor.eval()
+    agent.deployed_actor.eval()
     return Policy(agent, config, layout, checkpoint, int(state["step"]))

@@ -68,7 +68,7 @@ on four terrains would be about 10 MB a run, where every table needs only the CS
 
 FIXED_ON_RESUME = (
     "algo", "env_id", "terrain", "env_options", "encoder", "hidden_sizes", "history", "seed",
-    "critic_layer_norm",
+    "critic_layer_norm", "policy_average",
 )  # fmt: skip
 """What a resumed run must keep: its environment (and world seed) and its networks."""
 
