@@ -209,6 +209,8 @@ def test_policy_average_is_an_average_of_the_actor_and_is_the_deployed_policy(cl
     policy = cls(layout, 2, low, high, hidden_sizes=(16, 16))  # a plain agent loads the policy
     policy.load_state_dict(agent.state_dict(), policy_only=True)
     np.testing.assert_allclose(policy.act(x, True), average, rtol=1e-6)
+    with pytest.raises(ValueError, match=r"has no \['actor_average'\]"):
+        full.load_state_dict(policy.state_dict())  # a plain agent's state, no average
     with pytest.raises(ValueError, match="policy_average"):
         cls(layout, 2, low, high, hidden_sizes=(16, 16), policy_average=1.0)
 

@@ -161,6 +161,9 @@ class OffPolicyAgent:
             if self.actor_average is not None:
                 self.actor_average.load_state_dict(weights)
             return
+        missing = sorted(set(self._saved_modules()) - set(state["modules"]))
+        if missing:  # e.g. a checkpoint of an agent trained without policy_average
+            raise ValueError(f"the saved agent state has no {missing}: it is another agent's")
         for k, m in self._saved_modules().items():
             m.load_state_dict(state["modules"][k])
         for k, o in self.optimizers().items():
