@@ -161,10 +161,11 @@ class OffPolicyAgent:
             if self.actor_average is not None:
                 self.actor_average.load_state_dict(weights)
             return
-        missing = sorted(set(self._saved_modules()) - set(state["modules"]))
+        mods = self._saved_modules()
+        missing = sorted(set(mods) - set(state["modules"]))
         if missing:  # e.g. a checkpoint of an agent trained without policy_average
             raise ValueError(f"the saved agent state has no {missing}: it is another agent's")
-        for k, m in self._saved_modules().items():
+        for k, m in mods.items():
             m.load_state_dict(state["modules"][k])
         for k, o in self.optimizers().items():
             o.load_state_dict(state["optimizers"][k])
