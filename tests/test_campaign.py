@@ -226,6 +226,7 @@ def test_the_sweep_command_takes_a_campaign_a_run_at_a_time(tmp_path, capsys):
         ("confirm-best", 2),
         ("action-filter", 2),
         ("policy-average", 5),
+        ("methods-average", 22),
     ],
 )
 def test_the_shipped_campaigns_load(name, runs):
