@@ -233,6 +233,26 @@ def test_bad_input_raises_value_error(label: str, call) -> None:
     assert str(info.value)
 
 
+def test_algorithm_2_refuses_tied_values_that_algorithm_1_takes() -> None:
+    """A coin with itself: ln 2 under algorithm 1; algorithm 2 has no tie rule (it would
+    read about -5.6 nats), so it refuses the input by name on every entry point."""
+    coin = (np.random.default_rng(3).random(2000) < 0.5).astype(float)
+    assert knnmi.mutual_info(coin, coin) == pytest.approx(np.log(2), abs=0.01)
+    x = np.column_stack([np.random.default_rng(4).normal(size=2000), coin])
+    calls = {
+        "x": lambda: knnmi.mutual_info(coin, coin, algorithm=2),
+        "X column 1": lambda: knnmi.relevance(x, coin + 0.1, algorithm=2),
+        "X column 1 ": lambda: knnmi.redundancy(x, algorithm=2),
+        'channel "contact"': lambda: knnmi.select(
+            x, x[:, 0], names=["hip", "contact"], max_delay=1, algorithm=2
+        ),
+    }
+    for what, call in calls.items():
+        with pytest.raises(ValueError, match="algorithm 2 has no rule for tied values") as info:
+            call()
+        assert str(info.value).startswith(what.strip()), info.value
+
+
 def test_constant_feature_is_zero_at_large_n() -> None:
     y = np.random.default_rng(12).normal(size=200_000)
     assert knnmi.mutual_info(np.full(200_000, 3.0), y) == 0.0

@@ -162,7 +162,9 @@ def mutual_info(
     Args:
         x, y: 1-D arrays (one variable) or 2-D arrays (samples × variables), equal rows.
         k: neighbours (≥ 1).
-        algorithm: KSG algorithm 1 (default) or 2.
+        algorithm: KSG algorithm 1 (default; Gao et al.'s rule for tied values) or 2,
+            which has no tie rule and raises ``ValueError`` for a variable whose value
+            occurs more than k times (every function here does the same).
         normalize: standardise each column first (a constant column gives 0).
         threads: worker threads (default: all cores).
     """
@@ -496,7 +498,7 @@ def select(
             episodes, ``permutations`` surrogates, ``seed``), so a pure-noise channel is
             called key or given history with probability ≤ alpha; θ_d stays as given.
         tiers: optional increasing history tiers, e.g. ``[1, 5, 10]``: each length is
-            rounded up to the next tier.
+            rounded up to the next tier, and one beyond the last tier is cut to it.
     """
     x2, r1 = _xr(X, r)
     d = x2.shape[1]

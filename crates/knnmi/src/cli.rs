@@ -28,7 +28,9 @@ estimators: for every sample it finds the k nearest neighbours in the joint spac
 the sample itself excluded) and counts the samples closer than that in each marginal space.
 Algorithm 1 (default) uses the k-th neighbour distance in the joint space, algorithm 2 the
 marginal extents of the k neighbours. Columns are standardised first unless --no-normalize;
-a constant column gives 0.
+a constant column gives 0. Tied values (discrete columns such as foot contacts) take Gao et
+al.'s rule under algorithm 1; algorithm 2 has none and refuses a variable whose value occurs
+more than k times.
 
 Inputs: CSV with a header row, .npy (1-D or 2-D), .npz (every 1-D array is a column, every
 2-D array `a` gives columns a[0], a[1], ...) and the replay .npz of htssac runs (columns: the
@@ -209,7 +211,8 @@ pub struct SelectArgs {
     /// Reward block length of the --auto shuffles (default 2 * (max-delay + 1)).
     #[arg(long, requires = "auto", value_parser = positive)]
     pub block_length: Option<usize>,
-    /// History tiers, e.g. 10,5,1: every history length is rounded up to a tier.
+    /// History tiers, e.g. 10,5,1: every history length is rounded up to a tier (one
+    /// beyond the last tier is cut to it).
     #[arg(long, value_delimiter = ',', value_name = "LENGTHS")]
     pub tiers: Option<Vec<usize>>,
     /// Write the selection as JSON to OUT (atomically; "-" prints it instead of the table).
@@ -477,6 +480,15 @@ impl SelectArgs {
                 return Err(Failure::Usage(format!(
                     "--json {} is the input file; write the selection elsewhere",
                     out.display()
+                )));
+            }
+            // refuse a missing folder before the estimates, not after them
+            let folder = out.parent().filter(|d| !d.as_os_str().is_empty());
+            if let Some(dir) = folder.filter(|d| !d.is_dir()) {
+                return Err(Failure::Output(format!(
+                    "--json {}: no folder {}",
+                    out.display(),
+                    dir.display()
                 )));
             }
         }

@@ -10,8 +10,14 @@ use crate::parallel;
 use crate::strips::Column;
 use crate::triple::mi_two_one;
 
-/// Validated inputs of the conditions: X (N × d), R (N), options.
-pub(crate) fn check_xr(x: &Matrix, r: &[f64], opts: &MiOptions) -> Result<()> {
+/// Validated inputs of the conditions: X (N × d), R (N), options; `names` (d), where
+/// known, name the channels in errors.
+pub(crate) fn check_xr(
+    x: &Matrix,
+    r: &[f64],
+    names: Option<&[String]>,
+    opts: &MiOptions,
+) -> Result<()> {
     if r.len() != x.nrows() {
         return Err(KnnmiError::RowMismatch {
             what: "r".into(),
@@ -21,7 +27,26 @@ pub(crate) fn check_xr(x: &Matrix, r: &[f64], opts: &MiOptions) -> Result<()> {
     }
     opts.validate(x.nrows())?;
     x.check_finite("X")?;
-    check_finite_columns(std::slice::from_ref(&r.to_vec()), "r")
+    check_finite_columns(std::slice::from_ref(&r.to_vec()), "r")?;
+    check_channel_ties(x, names, opts)?;
+    opts.check_ties(&[r], "r")
+}
+
+/// [`MiOptions::check_ties`] on every channel of X alone: each condition estimates with
+/// one channel (or two) on a side, so a tied channel biases its entries.
+pub(crate) fn check_channel_ties(
+    x: &Matrix,
+    names: Option<&[String]>,
+    opts: &MiOptions,
+) -> Result<()> {
+    for i in 0..x.ncols() {
+        let what = match names {
+            Some(n) => format!("channel {:?}", n[i]),
+            None => format!("X column {i}"),
+        };
+        opts.check_ties(&[x.column(i)], &what)?;
+    }
+    Ok(())
 }
 
 pub(crate) fn prep(col: &[f64], normalize: bool) -> Vec<f64> {
@@ -34,7 +59,7 @@ pub(crate) fn prep(col: &[f64], normalize: bool) -> Vec<f64> {
 
 /// (a) I(X_i; R) for every column i of X.
 pub fn relevance(x: &Matrix, r: &[f64], opts: &MiOptions) -> Result<Vec<f64>> {
-    check_xr(x, r, opts)?;
+    check_xr(x, r, None, opts)?;
     parallel::install(opts.threads, || Ok(relevance_unchecked(x, r, opts)))
 }
 
@@ -63,7 +88,7 @@ pub fn change_rate(
     reference: Option<usize>,
     opts: &MiOptions,
 ) -> Result<ChangeRate> {
-    check_xr(x, r, opts)?;
+    check_xr(x, r, None, opts)?;
     if let Some(c) = reference {
         if c >= x.ncols() {
             return Err(KnnmiError::InvalidArgument(format!(
@@ -192,7 +217,7 @@ pub fn delay_mi(
     episode: Option<&[i64]>,
     opts: &MiOptions,
 ) -> Result<Vec<Vec<f64>>> {
-    check_xr(x, r, opts)?;
+    check_xr(x, r, None, opts)?;
     let seg = check_delay(x.nrows(), max_delay, episode, opts.k)?;
     parallel::install(opts.threads, || {
         Ok(delay_mi_unchecked(x, r, max_delay, &seg, opts))
@@ -240,6 +265,7 @@ pub(crate) fn delay_mi_targets(
 pub fn redundancy(x: &Matrix, opts: &MiOptions) -> Result<Vec<Vec<f64>>> {
     opts.validate(x.nrows())?;
     x.check_finite("X")?;
+    check_channel_ties(x, None, opts)?;
     parallel::install(opts.threads, || Ok(redundancy_unchecked(x, opts)))
 }
 

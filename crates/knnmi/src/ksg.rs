@@ -13,7 +13,8 @@
 //! 0 (algorithm 1), the point uses the rule of Gao et al. (2017): k is replaced by the
 //! number of points at distance 0 and the marginal counts include ties (≤ 0), so that
 //! purely discrete data give the plug-in estimate instead of a divergent one.
-//! A constant X or Y gives exactly 0.
+//! Algorithm 2 has no such rule: a variable whose value repeats more than k times is
+//! refused under it ([`MiOptions::check_ties`]). A constant X or Y gives exactly 0.
 
 use crate::digamma::DigammaTable;
 use crate::error::{KnnmiError, Result};
@@ -65,6 +66,57 @@ impl MiOptions {
         }
         Ok(())
     }
+
+    /// Refuse, under algorithm 2, a variable set (its columns, `what` naming it) in which
+    /// one row occurs more than k times. There the k joint neighbours of a point can all
+    /// share its value, the marginal radius is 0 and the estimate is biased, even
+    /// negative (a coin with itself gives −5.6 nats at N = 2000); algorithm 1 has Gao et
+    /// al.'s rule for that case. A constant set is exempt: its MI is exactly 0.
+    pub(crate) fn check_ties(&self, columns: &[&[f64]], what: &str) -> Result<()> {
+        if self.algorithm != Algorithm::Ksg2 || columns.iter().all(|c| is_constant(c)) {
+            return Ok(());
+        }
+        let repeats = most_repeated_row(columns);
+        if repeats > self.k {
+            return Err(KnnmiError::TiedValues {
+                what: what.into(),
+                repeats,
+                k: self.k,
+            });
+        }
+        Ok(())
+    }
+}
+
+/// How often the most frequent row of `columns` occurs (rows equal in every column;
+/// −0 equals 0, as it does in a distance).
+fn most_repeated_row(columns: &[&[f64]]) -> usize {
+    use std::cmp::Ordering;
+    let n = columns.first().map_or(0, |c| c.len());
+    let compare = |&a: &usize, &b: &usize| {
+        columns
+            .iter()
+            .map(|c| c[a].partial_cmp(&c[b]).unwrap_or(Ordering::Equal))
+            .find(|o| o.is_ne())
+            .unwrap_or(Ordering::Equal)
+    };
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_unstable_by(compare);
+    let (mut most, mut run) = (0, 0);
+    for (p, i) in order.iter().enumerate() {
+        run = if p > 0 && compare(&order[p - 1], i).is_eq() {
+            run + 1
+        } else {
+            1
+        };
+        most = most.max(run);
+    }
+    most
+}
+
+/// Column slices of a variable set, for [`MiOptions::check_ties`].
+pub(crate) fn slices(columns: &[Vec<f64>]) -> Vec<&[f64]> {
+    columns.iter().map(Vec::as_slice).collect()
 }
 
 /// Prepared columns of one variable set: validated, standardised when asked.
@@ -106,6 +158,8 @@ pub fn mutual_info(x: &Matrix, y: &Matrix, opts: &MiOptions) -> Result<f64> {
     opts.validate(x.nrows())?;
     let xs = prepare(x, "x", opts.normalize)?;
     let ys = prepare(y, "y", opts.normalize)?;
+    opts.check_ties(&slices(&xs), "x")?;
+    opts.check_ties(&slices(&ys), "y")?;
     parallel::install(opts.threads, || {
         Ok(mi_owned(xs, ys, opts.k, opts.algorithm))
     })

@@ -594,7 +594,6 @@ pub fn select(
     opts: &SelectOptions,
 ) -> Result<Selection> {
     let mi = &opts.mi;
-    check_xr(x, r, mi)?;
     let d = x.ncols();
     let names = match names {
         Some(n) => {
@@ -614,6 +613,7 @@ pub fn select(
         }
         None => (0..d).map(|i| format!("x{i}")).collect(),
     };
+    check_xr(x, r, Some(&names), mi)?;
     let seg = check_delay(x.nrows(), opts.max_delay, episode, mi.k)?;
     check_tiers(opts.tiers.as_deref())?;
     let block = opts.block_length.unwrap_or(2 * (opts.max_delay + 1));

@@ -722,6 +722,26 @@ fn select_on_csv_needs_a_target() {
     ]);
     assert!(out.contains("4 episodes (column 'ep')"), "{out}");
     assert!(out.contains("2 channels"), "{out}");
+    // ep, read as a channel, repeats each value 50 times: algorithm 2 refuses it by name
+    let err = fails(
+        2,
+        &[
+            "select",
+            f.arg(),
+            "--target",
+            "r",
+            "--channels",
+            "x,ep",
+            "--max-delay",
+            "2",
+            "--algorithm",
+            "2",
+        ],
+    );
+    assert!(
+        err.contains("channel \"ep\"") && err.contains("algorithm 1"),
+        "{err}"
+    );
     let err = fails(
         2,
         &["select", f.arg(), "--target", "r", "--channels", "x,r"],
@@ -893,5 +913,6 @@ fn an_unwritable_json_output_exits_one() {
             "/nonexistent/dir/out.json",
         ],
     );
-    assert!(err.contains("cannot write"), "{err}");
+    // refused before the estimates, naming the missing folder
+    assert!(err.contains("no folder /nonexistent/dir"), "{err}");
 }

@@ -222,6 +222,28 @@ fn manual(t: Thresholds) -> SelectOptions {
 }
 
 #[test]
+fn algorithm_2_refuses_a_discrete_channel_by_name() {
+    let (x, r, ep) = problem();
+    let contact: Vec<f64> = (0..x.nrows()).map(|t| ((t / 7) % 2) as f64).collect();
+    let mut cols = x.columns().to_vec();
+    cols.push(contact);
+    let x = Matrix::from_columns(cols).unwrap();
+    let mut names = names();
+    names.push("contact".into());
+    let mut opts = manual(th(0.01, 0.0, 0.1, 0.5));
+    opts.mi.algorithm = knnmi::Algorithm::Ksg2;
+    let err = select(&x, &r, Some(names.clone()), Some(&ep), &opts).unwrap_err();
+    assert!(
+        matches!(&err, KnnmiError::TiedValues { what, .. } if what == "channel \"contact\""),
+        "{err:?}"
+    );
+    // algorithm 1 takes the same channel
+    opts.mi.algorithm = knnmi::Algorithm::Ksg1;
+    let sel = select(&x, &r, Some(names), Some(&ep), &opts).unwrap();
+    assert_eq!(sel.history_lengths.len(), 5);
+}
+
+#[test]
 fn a_selection_is_its_tables_decided() {
     let (x, r, ep) = problem();
     let base = select(

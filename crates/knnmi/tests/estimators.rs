@@ -176,6 +176,61 @@ fn discrete_columns_are_sane_and_deterministic() {
 }
 
 #[test]
+fn algorithm_2_refuses_values_repeated_more_than_k_times() {
+    // algorithm 2 has no tie rule: a coin with itself would read about -5.6 nats
+    let mut rng = Normal::new(10);
+    let n = 2000;
+    let coin: Vec<f64> = (0..n)
+        .map(|_| if rng.uniform() < 0.5 { 0.0 } else { 1.0 })
+        .collect();
+    let ksg2 = |k: usize| MiOptions {
+        k,
+        algorithm: Algorithm::Ksg2,
+        ..MiOptions::default()
+    };
+    let err = mutual_info(&m(vec![coin.clone()]), &m(vec![coin.clone()]), &ksg2(3)).unwrap_err();
+    match &err {
+        KnnmiError::TiedValues { what, repeats, k } => {
+            assert_eq!((what.as_str(), *k), ("x", 3));
+            assert!(*repeats > n / 3, "{repeats}");
+        }
+        other => panic!("expected TiedValues, got {other:?}"),
+    }
+    assert!(err.to_string().contains("algorithm 1"), "{err}");
+    // the same data under algorithm 1: the plug-in ln 2
+    let ok = mutual_info(
+        &m(vec![coin.clone()]),
+        &m(vec![coin]),
+        &MiOptions::default(),
+    )
+    .unwrap();
+    assert!((ok - 2f64.ln()).abs() < 0.01, "{ok}");
+
+    // a value occurring exactly k times is accepted, k + 1 times refused, on either side
+    let y = rng.vec(50);
+    for (copies, refused) in [(3usize, false), (4, true)] {
+        let mut x = rng.vec(50);
+        x[..copies].fill(0.25);
+        let xy = mutual_info(&m(vec![x.clone()]), &m(vec![y.clone()]), &ksg2(3));
+        let yx = mutual_info(&m(vec![y.clone()]), &m(vec![x]), &ksg2(3));
+        assert_eq!(xy.is_err(), refused, "{copies} copies: {xy:?}");
+        assert!(
+            matches!(yx, Err(KnnmiError::TiedValues { ref what, .. }) if what == "y") == refused
+        );
+    }
+    // rows of a 2-D set tie only where every coordinate does; a constant set is exact 0
+    let mut a = rng.vec(50);
+    a[..6].fill(1.0);
+    let b = rng.vec(50);
+    assert!(mutual_info(&m(vec![a.clone(), b]), &m(vec![y.clone()]), &ksg2(3)).is_ok());
+    assert!(mutual_info(&m(vec![a]), &m(vec![y.clone()]), &ksg2(3)).is_err());
+    assert_eq!(
+        mutual_info(&m(vec![vec![2.0; 50]]), &m(vec![y]), &ksg2(3)).unwrap(),
+        0.0
+    );
+}
+
+#[test]
 fn one_thread_and_many_threads_identical() {
     let mut rng = Normal::new(9);
     let n = 5000;
