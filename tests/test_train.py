@@ -89,6 +89,7 @@ def test_toml_and_overrides(tmp_path):
         ({"algo": "td3", "critic_layer_norm": True}, "critic_layer_norm is a SAC option"),
         ({"policy_average": 1.0}, r"policy_average must be in \[0, 1\)"),
         ({"algo": "ppo", "policy_average": 0.9}, "option of the replay agents"),
+        ({"terrain": "stairs"}, "Pendulum-v1 has no terrains"),
     ],
 )
 def test_bad_config_is_one_clear_error_before_training(tmp_path, kw, match):
@@ -323,6 +324,14 @@ def test_cli_bad_run_folders_and_env_options_are_one_line(tmp_path, capsys):
         assert main([*base, *extra]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and match in err[0], err
+    # a run of another environment has no terrains to evaluate on: one line, before any rollout
+    run = tmp_path / "pendulum"
+    assert main([*base[:-1], "10", "--out", str(run)]) == 0
+    capsys.readouterr()
+    assert main(["evaluate", str(run), "--episodes", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "trained on 'Pendulum-v1'" in err[0], err
+    assert not (run / "eval").exists()
     bad = tmp_path / "bad"
     (bad / "checkpoints").mkdir(parents=True)
     (bad / "config.json").write_text("[1, 2]")

@@ -40,10 +40,11 @@ from .checks import positive_int
 from .choices import CHECKPOINT_CHOICES
 from .fileio import atomic_write_bytes, atomic_write_csv, atomic_write_json, atomic_write_text
 from .outputs import atomic_savefig, markdown_table, pyplot, tidy_markdown
+from .training.config import LAIKAGO_ID, is_laikago_env
 from .training.run_folder import EVAL_DIR, EVAL_FILE, trace_file
 
 TERRAINS: tuple[str, ...] = ("flat", "slope", "stairs", "rough")
-ENV_ID = "htssac/Laikago-v0"
+ENV_ID = LAIKAGO_ID
 LEG_NAMES = ("FR", "FL", "RR", "RL")
 
 MIN_TRANSPORT_DISTANCE = 0.1
@@ -545,7 +546,16 @@ def default_env_factory(
     policy: Any, steps: int, env_overrides: Mapping[str, Any] | None = None
 ) -> EnvFactory:
     """``(terrain, render) → env``: the policy's environment on ``terrain``, wrapped in
-    the policy's history layout, with ``episode_steps = steps``."""
+    the policy's history layout, with ``episode_steps = steps``.
+
+    Raises ValueError for a policy of another environment (e.g. ``Pendulum-v1``): it has
+    no terrains, speed or falls to measure; pass your own ``env_factory`` for that."""
+    env_id = getattr(policy, "env_id", None) or ENV_ID
+    if not is_laikago_env(env_id):
+        raise ValueError(
+            f"the policy was trained on {env_id!r}: this evaluation measures the Laikago "
+            f"({ENV_ID}) on its terrains; pass env_factory= to evaluate another environment"
+        )
 
     def make(terrain: str, render: bool) -> Any:
         import gymnasium
@@ -561,7 +571,7 @@ def default_env_factory(
             kwargs["render_mode"] = "rgb_array"
         else:
             kwargs.pop("render_mode", None)
-        env = gymnasium.make(getattr(policy, "env_id", None) or ENV_ID, **kwargs)
+        env = gymnasium.make(env_id, **kwargs)
         layout = getattr(policy, "layout", None)
         return HistoryWrapper(env, layout) if layout is not None else env
 
@@ -589,9 +599,9 @@ def evaluate_policy(
     steps = positive_int("evaluation steps", steps)
     episodes = positive_int("evaluation episodes", episodes)
     terrain_list = parse_terrains(terrains)
+    factory = env_factory or default_env_factory(policy, steps)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    factory = env_factory or default_env_factory(policy, steps)
     episode_rows: list[dict[str, Any]] = []
     summary_rows: list[dict[str, Any]] = []
     traces0: dict[str, Trace] = {}

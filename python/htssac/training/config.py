@@ -20,11 +20,16 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
+from htssac import ENV_ID as LAIKAGO_ID
 from htssac.checks import is_integer
 from htssac.choices import ALGOS, ENCODERS, PRECISIONS, SAC_FAMILY
 from htssac.fileio import atomic_write_json, read_toml
 
-LAIKAGO_ID = "htssac/Laikago-v0"
+
+def is_laikago_env(env_id: str) -> bool:
+    """Whether ``env_id`` is one of this package's environments (the Laikago), which take
+    ``terrain`` and ``episode_steps`` and report speed, falls and energy."""
+    return env_id.startswith("htssac/")
 
 
 @dataclass
@@ -180,7 +185,7 @@ class TrainConfig:
 
     @property
     def is_laikago(self) -> bool:
-        return self.env_id.startswith("htssac/")
+        return is_laikago_env(self.env_id)
 
     @property
     def env_kwargs(self) -> dict[str, Any]:
@@ -199,6 +204,11 @@ class TrainConfig:
             value = getattr(self, name)
             if "float" in str(kind) and value is not None and not math.isfinite(value):
                 raise ValueError(f"{name} must be finite, got {value}")
+        if not self.is_laikago and self.terrain != "flat":
+            raise ValueError(
+                f"terrain {self.terrain!r}: {self.env_id} has no terrains "
+                f"(the Laikago, {LAIKAGO_ID}, has them)"
+            )
         if self.algo not in ALGOS:
             raise ValueError(f"unknown algorithm {self.algo!r}; expected one of {ALGOS}")
         if self.encoder not in ENCODERS:
