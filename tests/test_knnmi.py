@@ -221,6 +221,22 @@ BAD_CALLS = [
         ),
     ),
     ("reference", lambda: knnmi.change_rate(np.random.rand(50, 2), np.arange(50.0), reference=5)),
+    (
+        "episode",
+        lambda: knnmi.delay_mi(
+            np.arange(20.0), np.arange(20.0), 2, episode=np.array(["e0"] * 10 + ["e1"] * 10)
+        ),
+    ),
+    (
+        "episode",
+        lambda: knnmi.delay_mi(np.arange(20.0), np.arange(20.0), 2, episode=np.full(20, 1e20)),
+    ),
+    (
+        "episode",
+        lambda: knnmi.delay_mi(
+            np.arange(20.0), np.arange(20.0), 2, episode=np.full(20, 2**64 - 1, dtype=np.uint64)
+        ),
+    ),
 ]
 
 

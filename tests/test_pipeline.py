@@ -196,6 +196,10 @@ def test_pipeline_command_errors(tmp_path, capsys):
     assert cli.main(["pipeline", "--out", str(tmp_path / "p"), "--terrains", "moon"]) == 2
     assert cli.main(["pipeline", "--out", str(tmp_path / "p"), "--baselines", "sac,a2c"]) == 2
     assert "a2c" in capsys.readouterr().err
+    assert not (tmp_path / "p").exists()  # a refused start leaves no folder behind
+    (tmp_path / "afile").write_text("x")
+    assert cli.main(["pipeline", "--out", str(tmp_path / "afile" / "p")]) == 2
+    assert "afile is a file" in capsys.readouterr().err
     # the select stage's settings are refused before the collect stage runs
     for bad, match in (
         (["--grid", "theta_c=nan"], "finite"),

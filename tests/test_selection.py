@@ -306,6 +306,17 @@ def test_load_replay_errors(tmp_path):
         S.load_replay(tmp_path / "bad.npz")
 
 
+def test_a_selection_that_knnmi_refuses_leaves_no_folder(tmp_path):
+    buf = synthetic_replay(tmp_path / "replay.npz")  # episodes of 200 steps
+    out = tmp_path / "sel"
+    with pytest.raises(ValueError, match="max_delay = 1000"):
+        S.run_selection(buf, out, max_delay=1000, log=None)
+    assert not out.exists()
+    (tmp_path / "afile").write_text("x")
+    with pytest.raises(ValueError, match="afile is a file"):
+        S.run_selection(buf, tmp_path / "afile" / "sel", log=None)
+
+
 def test_run_selection_report(tmp_path, select_fn):
     buf = synthetic_replay(tmp_path / "replay.npz")
     out = tmp_path / "sel"

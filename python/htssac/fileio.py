@@ -30,6 +30,19 @@ _UMASK = os.umask(0o022)
 os.umask(_UMASK)
 
 
+def check_output_folder(path: str | os.PathLike[str], what: str) -> None:
+    """Refuse, before any work, an output ``path`` that cannot be (or become, under an
+    existing folder) a folder; ``what`` names it in the error ("run folder", ...)."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"{what} {path} exists and is not a folder")
+    parent = path.absolute().parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ValueError(f"cannot create {what} {path}: {parent} is a file")
+
+
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically (temporary file in the same folder + rename)."""
     path = Path(path)

@@ -119,9 +119,17 @@ def _episode(episode: Any, n: int) -> np.ndarray | None:
         raise ValueError(f"episode must be 1-D, got shape {arr.shape}")
     if len(arr) != n:
         raise ValueError(f"episode has {len(arr)} rows, expected {n}")
-    if not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.bool_)):
+    integral = np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.bool_)
+    if not integral:
+        if not np.issubdtype(arr.dtype, np.floating):
+            raise ValueError(f"episode ids must be integers, got dtype {arr.dtype}")
+        # a float id beyond int64 would be cast to garbage, not refused
         if not np.all(np.isfinite(arr)) or not np.all(arr == np.round(arr)):
             raise ValueError("episode ids must be integers")
+        if np.any(np.abs(arr) >= 2.0**63):
+            raise ValueError("episode ids must fit in 64 bits")
+    elif arr.dtype == np.uint64 and np.any(arr > _INT_MAX):
+        raise ValueError("episode ids must fit in 64 bits")
     return np.ascontiguousarray(arr, dtype=np.int64)
 
 

@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from .checks import positive_int
-from .fileio import atomic_write_json, atomic_write_text
+from .fileio import atomic_write_json, atomic_write_text, check_output_folder
 from .outputs import markdown_table
 from .report import compare_runs
 from .training.run_folder import (
@@ -237,7 +237,7 @@ def run_pipeline(
     from .selection import check_selection_args, run_selection
 
     run = Path(run_dir)
-    run.mkdir(parents=True, exist_ok=True)
+    check_output_folder(run, "pipeline folder")
     settings = replace(settings, terrains=tuple(parse_terrains(list(settings.terrains))))
     for name in ("buffer_steps", "hts_steps", "eval_steps", "eval_episodes"):
         positive_int(name, getattr(settings, name))
@@ -272,6 +272,7 @@ def run_pipeline(
                 f"{run} holds a pipeline run with other settings ({', '.join(diff)}); "
                 "re-run with the same options to resume, or use another --out"
             )
+    run.mkdir(parents=True, exist_ok=True)  # only once every setting is accepted
     manifest: dict[str, Any] = {"settings": wanted, "stages": {}}
     atomic_write_json(manifest_path, manifest)
     train_fn = train_fn or _default_train_fn()

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from . import checks, knnmi
-from .fileio import atomic_write_csv, atomic_write_json, atomic_write_text
+from .fileio import atomic_write_csv, atomic_write_json, atomic_write_text, check_output_folder
 from .knnmi import THRESHOLD_KEYS as THRESHOLD_KEYS
 from .knnmi import Decision as Decision
 from .knnmi import ReplayData as ReplayData
@@ -412,8 +412,8 @@ def run_selection(
     if is_run_folder(out):
         # its layout.json is the run's own: overwriting it would break the run
         raise ValueError(f"{out} is a training run folder; write the selection elsewhere")
+    check_output_folder(out, "selection folder")
     data = buffer if isinstance(buffer, ReplayData) else load_replay(buffer, max_samples)
-    out.mkdir(parents=True, exist_ok=True)
     if select_fn is None:
         select_fn = _default_select()
     kwargs: dict[str, Any] = dict(
@@ -437,7 +437,9 @@ def run_selection(
     lengths = {str(k2): int(v) for k2, v in dict(sel.history_lengths).items()}
     layout = HistoryLayout.from_lengths(list(tables.channel_names), lengths)
 
-    # selection.json (knnmi's JSON) and layout.json
+    # selection.json (knnmi's JSON) and layout.json; the folder made only now, so that a
+    # refused selection (knnmi's ValueError) leaves nothing behind
+    out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "selection.json", sel.to_json())
     if HistoryLayout.from_json(out / "selection.json") != layout:
         raise ValueError("selection.json does not round-trip to the same history layout")

@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from htssac.choices import CHECKPOINT_CHOICES
-from htssac.fileio import atomic_write_json
+from htssac.fileio import atomic_write_json, check_output_folder
 
 from .config import TrainConfig
 
@@ -263,13 +263,7 @@ def run_state(run_dir: Path) -> str | None:
 # ----- starting and resuming ------------------------------------------------------------------
 def check_run_folder(out_dir: Path) -> None:
     """The run folder must be (or become, under an existing folder) a directory."""
-    if out_dir.exists() and not out_dir.is_dir():
-        raise ValueError(f"run folder {out_dir} exists and is not a folder")
-    parent = out_dir.absolute().parent
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir():
-        raise ValueError(f"cannot create run folder {out_dir}: {parent} is a file")
+    check_output_folder(out_dir, "run folder")
 
 
 def prepare_run(config: TrainConfig, out_dir: Path, resume: bool) -> TrainConfig:
