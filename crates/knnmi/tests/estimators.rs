@@ -12,6 +12,13 @@ fn m(cols: Vec<Vec<f64>>) -> Matrix {
     Matrix::from_columns(cols).unwrap()
 }
 
+/// n tosses of a fair 0/1 coin.
+fn coin(rng: &mut Normal, n: usize) -> Vec<f64> {
+    (0..n)
+        .map(|_| if rng.uniform() < 0.5 { 0.0 } else { 1.0 })
+        .collect()
+}
+
 #[test]
 fn equals_brute_force_on_tie_free_data() {
     let mut rng = Normal::new(11);
@@ -148,9 +155,7 @@ fn discrete_columns_are_sane_and_deterministic() {
     // a fair 0/1 variable copied: I = ln 2; with a continuous noisy copy: between 0 and ln 2
     let mut rng = Normal::new(8);
     let n = 5000;
-    let b: Vec<f64> = (0..n)
-        .map(|_| if rng.uniform() < 0.5 { 0.0 } else { 1.0 })
-        .collect();
+    let b = coin(&mut rng, n);
     let same = mutual_info(
         &m(vec![b.clone()]),
         &m(vec![b.clone()]),
@@ -168,9 +173,7 @@ fn discrete_columns_are_sane_and_deterministic() {
     let again = mutual_info(&m(vec![b.clone()]), &m(vec![noisy]), &MiOptions::default()).unwrap();
     assert_eq!(a, again);
     assert!(a > 0.2 && a < 2f64.ln() + 0.02, "{a}");
-    let indep: Vec<f64> = (0..n)
-        .map(|_| if rng.uniform() < 0.5 { 0.0 } else { 1.0 })
-        .collect();
+    let indep = coin(&mut rng, n);
     let z = mutual_info(&m(vec![b]), &m(vec![indep]), &MiOptions::default()).unwrap();
     assert!(z.abs() < 0.02, "{z}");
 }
@@ -180,9 +183,7 @@ fn algorithm_2_refuses_values_repeated_more_than_k_times() {
     // algorithm 2 has no tie rule: a coin with itself would read about -5.6 nats
     let mut rng = Normal::new(10);
     let n = 2000;
-    let coin: Vec<f64> = (0..n)
-        .map(|_| if rng.uniform() < 0.5 { 0.0 } else { 1.0 })
-        .collect();
+    let coin = coin(&mut rng, n);
     let ksg2 = |k: usize| MiOptions {
         k,
         algorithm: Algorithm::Ksg2,
