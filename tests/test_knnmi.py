@@ -255,18 +255,27 @@ def test_algorithm_2_refuses_tied_values_that_algorithm_1_takes() -> None:
     coin = (np.random.default_rng(3).random(2000) < 0.5).astype(float)
     assert knnmi.mutual_info(coin, coin) == pytest.approx(np.log(2), abs=0.01)
     x = np.column_stack([np.random.default_rng(4).normal(size=2000), coin])
-    calls = {
-        "x": lambda: knnmi.mutual_info(coin, coin, algorithm=2),
-        "X column 1": lambda: knnmi.relevance(x, coin + 0.1, algorithm=2),
-        "X column 1 ": lambda: knnmi.redundancy(x, algorithm=2),
-        'channel "contact"': lambda: knnmi.select(
-            x, x[:, 0], names=["hip", "contact"], max_delay=1, algorithm=2
+    smooth = x[:, 0] + 0.1 * np.random.default_rng(5).normal(size=2000)
+    calls = [
+        ("x", lambda: knnmi.mutual_info(coin, coin, algorithm=2)),
+        ("y", lambda: knnmi.permutation_test(smooth, coin, permutations=9, algorithm=2)),
+        ("X column 1", lambda: knnmi.relevance(x, smooth, algorithm=2)),
+        ("r", lambda: knnmi.relevance(x[:, :1], coin, algorithm=2)),
+        ("X column 1", lambda: knnmi.change_rate(x, smooth, algorithm=2)),
+        ("X column 1", lambda: knnmi.delay_mi(x, smooth, 2, algorithm=2)),
+        ("X column 1", lambda: knnmi.redundancy(x, algorithm=2)),
+        (
+            'channel "contact"',
+            lambda: knnmi.select(x, smooth, names=["hip", "contact"], max_delay=1, algorithm=2),
         ),
-    }
-    for what, call in calls.items():
+    ]
+    for what, call in calls:
         with pytest.raises(ValueError, match="algorithm 2 has no rule for tied values") as info:
             call()
-        assert str(info.value).startswith(what.strip()), info.value
+        assert str(info.value).startswith(what + " has "), info.value
+    # against a constant the estimate is exactly 0, ties or not
+    assert knnmi.mutual_info(coin, np.ones(2000), algorithm=2) == 0.0
+    assert np.all(knnmi.relevance(x, np.ones(2000), algorithm=2) == 0.0)
 
 
 def test_constant_feature_is_zero_at_large_n() -> None:

@@ -126,7 +126,7 @@ def _episode(episode: Any, n: int) -> np.ndarray | None:
         # a float id beyond int64 would be cast to garbage, not refused
         if not np.all(np.isfinite(arr)) or not np.all(arr == np.round(arr)):
             raise ValueError("episode ids must be integers")
-        if np.any(np.abs(arr) >= 2.0**63):
+        if np.any(arr >= 2.0**63) or np.any(arr < -(2.0**63)):
             raise ValueError("episode ids must fit in 64 bits")
     elif arr.dtype == np.uint64 and np.any(arr > _INT_MAX):
         raise ValueError("episode ids must fit in 64 bits")
@@ -171,8 +171,9 @@ def mutual_info(
         x, y: 1-D arrays (one variable) or 2-D arrays (samples × variables), equal rows.
         k: neighbours (≥ 1).
         algorithm: KSG algorithm 1 (default; Gao et al.'s rule for tied values) or 2,
-            which has no tie rule and raises ``ValueError`` for a variable whose value
-            occurs more than k times (every function here does the same).
+            which has no tie rule and raises ``ValueError`` for a variable with more than
+            N/1000 rows in groups of more than k equal values (every function here does
+            the same).
         normalize: standardise each column first (a constant column gives 0).
         threads: worker threads (default: all cores).
     """

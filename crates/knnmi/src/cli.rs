@@ -29,8 +29,8 @@ the sample itself excluded) and counts the samples closer than that in each marg
 Algorithm 1 (default) uses the k-th neighbour distance in the joint space, algorithm 2 the
 marginal extents of the k neighbours. Columns are standardised first unless --no-normalize;
 a constant column gives 0. Tied values (discrete columns such as foot contacts) take Gao et
-al.'s rule under algorithm 1; algorithm 2 has none and refuses a variable whose value occurs
-more than k times.
+al.'s rule under algorithm 1; algorithm 2 has none and refuses a variable with more than
+N/1000 rows in groups of more than k equal values.
 
 Inputs: CSV with a header row, .npy (1-D or 2-D), .npz (every 1-D array is a column, every
 2-D array `a` gives columns a[0], a[1], ...) and the replay .npz of htssac runs (columns: the
@@ -482,15 +482,6 @@ impl SelectArgs {
                     out.display()
                 )));
             }
-            // refuse a missing folder before the estimates, not after them
-            let folder = out.parent().filter(|d| !d.as_os_str().is_empty());
-            if let Some(dir) = folder.filter(|d| !d.is_dir()) {
-                return Err(Failure::Output(format!(
-                    "--json {}: no folder {}",
-                    out.display(),
-                    dir.display()
-                )));
-            }
         }
         for (name, v) in [
             ("theta-a", self.theta_a),
@@ -621,6 +612,17 @@ fn cmd_select(a: &SelectArgs) -> Result<String, Failure> {
     let mi = a.estimator.options()?;
     a.check()?;
     let table = load(&a.file)?;
+    if let Some(out) = a.json_file() {
+        // a folder that is not there is refused before the estimates, not after them
+        let folder = out.parent().filter(|d| !d.as_os_str().is_empty());
+        if let Some(dir) = folder.filter(|d| !d.is_dir()) {
+            return Err(Failure::Output(format!(
+                "--json {}: {} is not a folder",
+                out.display(),
+                dir.display()
+            )));
+        }
+    }
     let cols = select_columns(&table, a)?;
     let x = matrix(&table, &cols.channels)?;
     let episode = match cols.episode {

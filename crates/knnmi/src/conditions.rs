@@ -2,9 +2,10 @@
 //! (a) relevance I(X_i; R), (b) change rate ΔI_j = I({X_r, X_j}; R) − I(X_r; R),
 //! (c) time-delay MI D_i(d) = I(X_{i,t−d}; R_t) within episodes, (d) redundancy I(X_i; X_j).
 
+use crate::algorithm::Algorithm;
 use crate::error::{KnnmiError, Result};
 use crate::ksg::MiOptions;
-use crate::matrix::{check_finite_columns, standardize, Matrix};
+use crate::matrix::{check_finite_columns, is_constant, standardize, Matrix};
 use crate::pair::mi_pair;
 use crate::parallel;
 use crate::strips::Column;
@@ -28,23 +29,31 @@ pub(crate) fn check_xr(
     opts.validate(x.nrows())?;
     x.check_finite("X")?;
     check_finite_columns(std::slice::from_ref(&r.to_vec()), "r")?;
-    check_channel_ties(x, names, opts)?;
-    opts.check_ties(&[r], "r")
+    if opts.algorithm == Algorithm::Ksg2 && !is_constant(r) {
+        // with r constant every condition is exactly 0, whatever the channels hold
+        opts.check_ties(&[&prep(r, opts.normalize)], "r")?;
+        check_channel_ties(x, names, opts)?;
+    }
+    Ok(())
 }
 
-/// [`MiOptions::check_ties`] on every channel of X alone: each condition estimates with
-/// one channel (or two) on a side, so a tied channel biases its entries.
+/// [`MiOptions::check_ties`] on every channel of X alone, as the estimates see it
+/// (standardised where asked): each condition estimates with one channel (or two) on a
+/// side, so a tied channel biases its entries.
 pub(crate) fn check_channel_ties(
     x: &Matrix,
     names: Option<&[String]>,
     opts: &MiOptions,
 ) -> Result<()> {
+    if opts.algorithm != Algorithm::Ksg2 {
+        return Ok(()); // no copies of the columns on the default path
+    }
     for i in 0..x.ncols() {
         let what = match names {
             Some(n) => format!("channel {:?}", n[i]),
             None => format!("X column {i}"),
         };
-        opts.check_ties(&[x.column(i)], &what)?;
+        opts.check_ties(&[&prep(x.column(i), opts.normalize)], &what)?;
     }
     Ok(())
 }

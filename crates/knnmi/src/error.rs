@@ -32,11 +32,12 @@ pub enum KnnmiError {
     UnknownChannel(String),
     /// A threshold that is not a finite number (or out of its range).
     BadThreshold { name: String, value: f64 },
-    /// Algorithm 2 on a variable whose value repeats more than k times: it has no tie
-    /// rule, so its estimate there is biased (even negative).
+    /// Algorithm 2 on a variable with more than N/1000 rows in groups of more than k
+    /// equal values: it has no tie rule, so its estimate there is biased (even negative).
     TiedValues {
         what: String,
-        repeats: usize,
+        rows: usize,
+        n: usize,
         k: usize,
     },
     /// Any other invalid argument.
@@ -68,9 +69,9 @@ impl fmt::Display for KnnmiError {
             KnnmiError::BadThreshold { name, value } => {
                 write!(f, "threshold {name} = {value} is not valid")
             }
-            KnnmiError::TiedValues { what, repeats, k } => write!(
+            KnnmiError::TiedValues { what, rows, n, k } => write!(
                 f,
-                "{what} has a value that occurs {repeats} times, more than k = {k}: algorithm 2 has no rule for tied values and would return a biased (even negative) estimate; use algorithm 1, whose tie rule handles discrete data"
+                "{what} has {rows} of its {n} rows in groups of more than k = {k} equal values: algorithm 2 has no rule for tied values and would return a biased (even negative) estimate; use algorithm 1, whose tie rule handles discrete data"
             ),
             KnnmiError::InvalidArgument(msg) => write!(f, "{msg}"),
             KnnmiError::Input(msg) => write!(f, "{msg}"),

@@ -13,8 +13,8 @@
 //! 0 (algorithm 1), the point uses the rule of Gao et al. (2017): k is replaced by the
 //! number of points at distance 0 and the marginal counts include ties (≤ 0), so that
 //! purely discrete data give the plug-in estimate instead of a divergent one.
-//! Algorithm 2 has no such rule: a variable whose value repeats more than k times is
-//! refused under it ([`MiOptions::check_ties`]). A constant X or Y gives exactly 0.
+//! Algorithm 2 has no such rule: a variable with more than N/1000 rows in groups of
+//! more than k equal values is refused under it ([`MiOptions::check_ties`]). A constant X or Y gives exactly 0.
 
 use crate::digamma::DigammaTable;
 use crate::error::{KnnmiError, Result};
@@ -68,50 +68,65 @@ impl MiOptions {
     }
 
     /// Refuse, under algorithm 2, a variable set (its columns, `what` naming it) in which
-    /// one row occurs more than k times. There the k joint neighbours of a point can all
-    /// share its value, the marginal radius is 0 and the estimate is biased, even
-    /// negative (a coin with itself gives −5.6 nats at N = 2000); algorithm 1 has Gao et
-    /// al.'s rule for that case. A constant set is exempt: its MI is exactly 0.
+    /// more than N/1000 rows lie in groups of more than k equal rows. There the k joint
+    /// neighbours of a point can all share its value, the marginal radius is 0 and the
+    /// estimate is biased, even negative (a coin with itself gives −5.6 nats at N = 2000);
+    /// algorithm 1 has Gao et al.'s rule for that case. The share lets through the few
+    /// chance repeats of a large float32 sample, whose bias is at most of that order.
+    /// A constant set is exempt: its MI is exactly 0.
     pub(crate) fn check_ties(&self, columns: &[&[f64]], what: &str) -> Result<()> {
         if self.algorithm != Algorithm::Ksg2 || columns.iter().all(|c| is_constant(c)) {
             return Ok(());
         }
-        let repeats = most_repeated_row(columns);
-        if repeats > self.k {
+        let n = columns.first().map_or(0, |c| c.len());
+        let rows = rows_in_ties_over(columns, self.k);
+        if rows * 1000 > n {
             return Err(KnnmiError::TiedValues {
                 what: what.into(),
-                repeats,
+                rows,
+                n,
                 k: self.k,
             });
         }
         Ok(())
     }
+
+    /// [`check_ties`](Self::check_ties) on both sides of I(X; Y), unless one side is
+    /// constant: then the estimate is exactly 0 whatever the other holds.
+    pub(crate) fn check_ties_xy(&self, xs: &[Vec<f64>], ys: &[Vec<f64>]) -> Result<()> {
+        if all_constant(xs) || all_constant(ys) {
+            return Ok(());
+        }
+        self.check_ties(&slices(xs), "x")?;
+        self.check_ties(&slices(ys), "y")
+    }
 }
 
-/// How often the most frequent row of `columns` occurs (rows equal in every column;
-/// −0 equals 0, as it does in a distance).
-fn most_repeated_row(columns: &[&[f64]]) -> usize {
+/// The number of rows of `columns` in groups of more than `k` rows equal in every
+/// column (−0 equals 0, as it does in a distance; callers have refused NaN).
+fn rows_in_ties_over(columns: &[&[f64]], k: usize) -> usize {
     use std::cmp::Ordering;
     let n = columns.first().map_or(0, |c| c.len());
+    let unsigned_zero = |v: f64| if v == 0.0 { 0.0 } else { v };
     let compare = |&a: &usize, &b: &usize| {
         columns
             .iter()
-            .map(|c| c[a].partial_cmp(&c[b]).unwrap_or(Ordering::Equal))
+            .map(|c| unsigned_zero(c[a]).total_cmp(&unsigned_zero(c[b])))
             .find(|o| o.is_ne())
             .unwrap_or(Ordering::Equal)
     };
     let mut order: Vec<usize> = (0..n).collect();
     order.sort_unstable_by(compare);
-    let (mut most, mut run) = (0, 0);
-    for (p, i) in order.iter().enumerate() {
-        run = if p > 0 && compare(&order[p - 1], i).is_eq() {
-            run + 1
-        } else {
-            1
-        };
-        most = most.max(run);
+    let (mut rows, mut start) = (0, 0);
+    for p in 1..=n {
+        if p == n || compare(&order[p - 1], &order[p]).is_ne() {
+            if p - start > k {
+                rows += p - start;
+            }
+            start = p;
+        }
     }
-    most
+    rows
 }
 
 /// Column slices of a variable set, for [`MiOptions::check_ties`].
@@ -158,8 +173,7 @@ pub fn mutual_info(x: &Matrix, y: &Matrix, opts: &MiOptions) -> Result<f64> {
     opts.validate(x.nrows())?;
     let xs = prepare(x, "x", opts.normalize)?;
     let ys = prepare(y, "y", opts.normalize)?;
-    opts.check_ties(&slices(&xs), "x")?;
-    opts.check_ties(&slices(&ys), "y")?;
+    opts.check_ties_xy(&xs, &ys)?;
     parallel::install(opts.threads, || {
         Ok(mi_owned(xs, ys, opts.k, opts.algorithm))
     })

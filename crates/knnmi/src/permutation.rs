@@ -10,7 +10,7 @@ use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{KnnmiError, Result};
-use crate::ksg::{mi_prepared, prepare, slices, MiOptions};
+use crate::ksg::{mi_prepared, prepare, MiOptions};
 use crate::matrix::Matrix;
 use crate::parallel;
 
@@ -163,8 +163,7 @@ pub fn permutation_test(
     }
     let xs = prepare(x, "x", opts.normalize)?;
     let ys = prepare(y, "y", opts.normalize)?;
-    opts.check_ties(&slices(&xs), "x")?;
-    opts.check_ties(&slices(&ys), "y")?;
+    opts.check_ties_xy(&xs, &ys)?;
     let seg = crate::conditions::segments(x.nrows(), episode);
     check_permutations(&seg, perm.permutations, perm.block_length)?;
     parallel::install(opts.threads, || {

@@ -106,7 +106,8 @@ pub struct SelectOptions {
     pub mi: MiOptions,
     /// Block length of the reward shuffles in auto mode (default 2 · (max_delay + 1)).
     pub block_length: Option<usize>,
-    /// Optional history tiers (e.g. `[1, 5, 10]`): each length is rounded up to a tier.
+    /// Optional history tiers (e.g. `[1, 5, 10]`): each length is rounded up to a tier,
+    /// and one beyond the last tier is cut to it.
     pub tiers: Option<Vec<usize>>,
 }
 

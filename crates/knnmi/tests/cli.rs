@@ -914,5 +914,32 @@ fn an_unwritable_json_output_exits_one() {
         ],
     );
     // refused before the estimates, naming the missing folder
-    assert!(err.contains("no folder /nonexistent/dir"), "{err}");
+    assert!(err.contains("/nonexistent/dir is not a folder"), "{err}");
+    // a missing input is still the input's error (exit 2), whatever --json names
+    let err = fails(
+        2,
+        &[
+            "select",
+            "/nonexistent/in.npz",
+            "--json",
+            "/nonexistent/dir/out.json",
+        ],
+    );
+    assert!(err.contains("/nonexistent/in.npz"), "{err}");
+    // a write that fails after the estimates (here: --json names a folder) exits 1 too
+    let dir = std::env::temp_dir().join(format!("knnmi-cli-test-{}-dir", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let err = fails(
+        1,
+        &[
+            "select",
+            f.arg(),
+            "--max-delay",
+            "1",
+            "--json",
+            dir.to_str().unwrap(),
+        ],
+    );
+    std::fs::remove_dir(&dir).unwrap();
+    assert!(err.contains("cannot"), "{err}");
 }

@@ -191,9 +191,13 @@ fn algorithm_2_refuses_values_repeated_more_than_k_times() {
     };
     let err = mutual_info(&m(vec![coin.clone()]), &m(vec![coin.clone()]), &ksg2(3)).unwrap_err();
     match &err {
-        KnnmiError::TiedValues { what, repeats, k } => {
-            assert_eq!((what.as_str(), *k), ("x", 3));
-            assert!(*repeats > n / 3, "{repeats}");
+        KnnmiError::TiedValues {
+            what,
+            rows,
+            n: rows_of,
+            k,
+        } => {
+            assert_eq!((what.as_str(), *rows, *rows_of, *k), ("x", n, n, 3));
         }
         other => panic!("expected TiedValues, got {other:?}"),
     }
@@ -208,6 +212,7 @@ fn algorithm_2_refuses_values_repeated_more_than_k_times() {
     assert!((ok - 2f64.ln()).abs() < 0.01, "{ok}");
 
     // a value occurring exactly k times is accepted, k + 1 times refused, on either side
+    // (at N = 50 any such group is over N/1000 rows)
     let y = rng.vec(50);
     for (copies, refused) in [(3usize, false), (4, true)] {
         let mut x = rng.vec(50);
@@ -229,6 +234,21 @@ fn algorithm_2_refuses_values_repeated_more_than_k_times() {
         mutual_info(&m(vec![vec![2.0; 50]]), &m(vec![y]), &ksg2(3)).unwrap(),
         0.0
     );
+    // ... and so is a tied set against a constant one, whichever side
+    let tied = vec![[0.0, 1.0]; 25].concat();
+    for (x, y) in [(tied.clone(), vec![2.0; 50]), (vec![2.0; 50], tied)] {
+        assert_eq!(
+            mutual_info(&m(vec![x]), &m(vec![y]), &ksg2(3)).unwrap(),
+            0.0
+        );
+    }
+    // chance repeats in a large sample, up to N/1000 rows, pass: 5 copies in 10 000 rows
+    let mut big = rng.vec(10_000);
+    big[..5].fill(0.5);
+    let other = rng.vec(10_000);
+    assert!(mutual_info(&m(vec![big.clone()]), &m(vec![other.clone()]), &ksg2(3)).is_ok());
+    big[..11].fill(0.5);
+    assert!(mutual_info(&m(vec![big]), &m(vec![other]), &ksg2(3)).is_err());
 }
 
 #[test]
