@@ -183,13 +183,6 @@ def test_the_sweep_command_takes_a_campaign_a_run_at_a_time(tmp_path, capsys):
     # Pendulum has no terrains to be evaluated on: its runs are stored unevaluated
     unevaluated = 'eval_terrains = "flat"\neval_episodes = 2\neval_steps = 10\n'
     assert unevaluated in text
-    # ... and asking for it is refused before any run trains
-    evaluated = _campaign(tmp_path / "evaluated", text)
-    work = tmp_path / "work-evaluated"
-    args = ["sweep", "--campaign", str(evaluated), "--out", str(work), "--num-cpus", "1"]
-    assert cli.main(args) == 2
-    assert "measures the Laikago on its terrains" in capsys.readouterr().err
-    assert not any(work.glob("*/checkpoints"))
     store = _campaign(tmp_path, text.replace(unevaluated, ""))
     work = tmp_path / "work"
     args = ["sweep", "--campaign", str(store), "--out", str(work), "--num-cpus", "1"]

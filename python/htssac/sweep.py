@@ -342,14 +342,6 @@ def run_sweep(
         from .evaluation import evaluation_settings
 
         evaluate = evaluation_settings(**evaluate)
-        # refused now, not after every run has trained (the evaluation's own check)
-        off = [s.name for s in specs if not s.config.is_laikago]
-        if off:
-            envs = ", ".join(sorted({s.config.env_id for s in specs if s.name in off}))
-            raise ValueError(
-                f"the evaluation measures the Laikago on its terrains, but {', '.join(off)} "
-                f"train on {envs}: drop --eval-terrains (eval_terrains in a campaign file)"
-            )
         if evaluate["checkpoint"] == "confirmed":
             unkept = [s.name for s in specs if not getattr(s.config, "keep_epochs", False)]
             if unkept:
