@@ -902,44 +902,24 @@ fn non_finite_values_are_an_error_not_a_crash() {
 #[test]
 fn an_unwritable_json_output_exits_one() {
     let f = TempFile::with("w.npz", &replay_npz(200, false, true));
-    let err = fails(
-        1,
-        &[
-            "select",
-            f.arg(),
-            "--max-delay",
-            "1",
-            "--json",
-            "/nonexistent/dir/out.json",
-        ],
-    );
+    let select_into =
+        |json: &str| fails(1, &["select", f.arg(), "--max-delay", "1", "--json", json]);
     // refused before the estimates, naming the missing folder
+    let err = select_into("/nonexistent/dir/out.json");
     assert!(err.contains("/nonexistent/dir is not a folder"), "{err}");
     // a missing input is still the input's error (exit 2), whatever --json names
-    let err = fails(
-        2,
-        &[
-            "select",
-            "/nonexistent/in.npz",
-            "--json",
-            "/nonexistent/dir/out.json",
-        ],
-    );
+    let missing = [
+        "select",
+        "/nonexistent/in.npz",
+        "--json",
+        "/nonexistent/dir/out.json",
+    ];
+    let err = fails(2, &missing);
     assert!(err.contains("/nonexistent/in.npz"), "{err}");
     // a write that fails after the estimates (here: --json names a folder) exits 1 too
     let dir = std::env::temp_dir().join(format!("knnmi-cli-test-{}-dir", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let err = fails(
-        1,
-        &[
-            "select",
-            f.arg(),
-            "--max-delay",
-            "1",
-            "--json",
-            dir.to_str().unwrap(),
-        ],
-    );
+    let err = select_into(dir.to_str().unwrap());
     std::fs::remove_dir(&dir).unwrap();
     assert!(err.contains("cannot"), "{err}");
 }
