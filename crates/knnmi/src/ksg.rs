@@ -14,7 +14,8 @@
 //! number of points at distance 0 and the marginal counts include ties (≤ 0), so that
 //! purely discrete data give the plug-in estimate instead of a divergent one.
 //! Algorithm 2 has no such rule: a variable with more than N/1000 rows in groups of
-//! more than k equal values is refused under it ([`MiOptions::check_ties`]). A constant X or Y gives exactly 0.
+//! more than k equal values is refused under it ([`MiOptions::check_ties`]).
+//! A constant X or Y gives exactly 0.
 
 use crate::digamma::DigammaTable;
 use crate::error::{KnnmiError, Result};
