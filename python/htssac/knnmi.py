@@ -172,7 +172,7 @@ def mutual_info(
         k: neighbours (≥ 1).
         algorithm: KSG algorithm 1 (default; Gao et al.'s rule for tied values) or 2,
             which has no tie rule and raises ``ValueError`` for a variable with more than
-            N/1000 rows in groups of more than k equal values (every function here does
+            N/1000 rows each equal to more than k other rows (every function here does
             the same).
         normalize: standardise each column first (a constant column gives 0).
         threads: worker threads (default: all cores).

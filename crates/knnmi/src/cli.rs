@@ -30,7 +30,7 @@ Algorithm 1 (default) uses the k-th neighbour distance in the joint space, algor
 marginal extents of the k neighbours. Columns are standardised first unless --no-normalize;
 a constant column gives 0. Tied values (discrete columns such as foot contacts) take Gao et
 al.'s rule under algorithm 1; algorithm 2 has none and refuses a variable with more than
-N/1000 rows in groups of more than k equal values.
+N/1000 rows each equal to more than k other rows.
 
 Inputs: CSV with a header row, .npy (1-D or 2-D), .npz (every 1-D array is a column, every
 2-D array `a` gives columns a[0], a[1], ...) and the replay .npz of htssac runs (columns: the

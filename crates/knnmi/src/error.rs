@@ -32,8 +32,8 @@ pub enum KnnmiError {
     UnknownChannel(String),
     /// A threshold that is not a finite number (or out of its range).
     BadThreshold { name: String, value: f64 },
-    /// Algorithm 2 on a variable with more than N/1000 rows in groups of more than k
-    /// equal values: it has no tie rule, so its estimate there is biased (even negative).
+    /// Algorithm 2 on a variable with more than N/1000 rows that each equal more than k
+    /// other rows: it has no tie rule, so its estimate there is biased (even negative).
     TiedValues {
         what: String,
         rows: usize,
@@ -71,7 +71,7 @@ impl fmt::Display for KnnmiError {
             }
             KnnmiError::TiedValues { what, rows, n, k } => write!(
                 f,
-                "{what} has {rows} of its {n} rows in groups of more than k = {k} equal values: algorithm 2 has no rule for tied values and would return a biased (even negative) estimate; use algorithm 1, whose tie rule handles discrete data"
+                "{what} has {rows} of its {n} rows each equal to more than k = {k} other rows: algorithm 2 has no rule for tied values and would return a biased (even negative) estimate; use algorithm 1, whose tie rule handles discrete data"
             ),
             KnnmiError::InvalidArgument(msg) => write!(f, "{msg}"),
             KnnmiError::Input(msg) => write!(f, "{msg}"),

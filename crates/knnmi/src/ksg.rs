@@ -13,8 +13,8 @@
 //! 0 (algorithm 1), the point uses the rule of Gao et al. (2017): k is replaced by the
 //! number of points at distance 0 and the marginal counts include ties (≤ 0), so that
 //! purely discrete data give the plug-in estimate instead of a divergent one.
-//! Algorithm 2 has no such rule: a variable with more than N/1000 rows in groups of
-//! more than k equal values is refused under it ([`MiOptions::check_ties`]).
+//! Algorithm 2 has no such rule: a variable with more than N/1000 rows that each equal
+//! more than k other rows is refused under it ([`MiOptions::check_ties`]).
 //! A constant X or Y gives exactly 0.
 
 use crate::digamma::DigammaTable;
@@ -69,18 +69,20 @@ impl MiOptions {
     }
 
     /// Refuse, under algorithm 2, a variable set (its columns, `what` naming it) in which
-    /// more than N/1000 rows lie in groups of more than k equal rows. There the k joint
-    /// neighbours of a point can all share its value, the marginal radius is 0 and the
-    /// estimate is biased, even negative (a coin with itself gives −5.6 nats at N = 2000);
-    /// algorithm 1 has Gao et al.'s rule for that case. The share lets through the few
-    /// chance repeats of a large float32 sample, whose bias is at most of that order.
-    /// A constant set is exempt: its MI is exactly 0.
+    /// more than N/1000 rows each equal more than k other rows. There the k joint
+    /// neighbours of a point all share its value, its marginal radius is 0 and its count
+    /// at that radius exceeds k, so the estimate is biased, even negative (a coin with
+    /// itself gives −5.6 nats at N = 2000); algorithm 1 has Gao et al.'s rule for that
+    /// case. A row with at most k copies is fine: at radius 0 it counts at most k others,
+    /// as the estimator assumes, and duplicated rows so get MILCA's values (tests/milca.rs).
+    /// The share lets through the few chance repeats of a large float32 sample, whose bias
+    /// is at most of that order. A constant set is exempt: its MI is exactly 0.
     pub(crate) fn check_ties(&self, columns: &[&[f64]], what: &str) -> Result<()> {
         if self.algorithm != Algorithm::Ksg2 || columns.iter().all(|c| is_constant(c)) {
             return Ok(());
         }
         let n = columns.first().map_or(0, |c| c.len());
-        let rows = rows_in_ties_over(columns, self.k);
+        let rows = rows_in_ties_over(columns, self.k + 1);
         if rows * 1000 > n {
             return Err(KnnmiError::TiedValues {
                 what: what.into(),
@@ -103,9 +105,9 @@ impl MiOptions {
     }
 }
 
-/// The number of rows of `columns` in groups of more than `k` rows equal in every
+/// The number of rows of `columns` in groups of more than `size` rows equal in every
 /// column (−0 equals 0, as it does in a distance; callers have refused NaN).
-fn rows_in_ties_over(columns: &[&[f64]], k: usize) -> usize {
+fn rows_in_ties_over(columns: &[&[f64]], size: usize) -> usize {
     use std::cmp::Ordering;
     let n = columns.first().map_or(0, |c| c.len());
     let unsigned_zero = |v: f64| if v == 0.0 { 0.0 } else { v };
@@ -121,7 +123,7 @@ fn rows_in_ties_over(columns: &[&[f64]], k: usize) -> usize {
     let (mut rows, mut start) = (0, 0);
     for p in 1..=n {
         if p == n || compare(&order[p - 1], &order[p]).is_ne() {
-            if p - start > k {
+            if p - start > size {
                 rows += p - start;
             }
             start = p;

@@ -179,7 +179,7 @@ fn discrete_columns_are_sane_and_deterministic() {
 }
 
 #[test]
-fn algorithm_2_refuses_values_repeated_more_than_k_times() {
+fn algorithm_2_refuses_rows_with_more_than_k_copies() {
     // algorithm 2 has no tie rule: a coin with itself would read about -5.6 nats
     let mut rng = Normal::new(10);
     let n = 2000;
@@ -211,15 +211,15 @@ fn algorithm_2_refuses_values_repeated_more_than_k_times() {
     .unwrap();
     assert!((ok - 2f64.ln()).abs() < 0.01, "{ok}");
 
-    // a value occurring exactly k times is accepted, k + 1 times refused, on either side
-    // (at N = 50 any such group is over N/1000 rows)
+    // a value occurring k + 1 times (each row with k copies) is accepted, k + 2 times
+    // refused, on either side (at N = 50 any such group is over N/1000 rows)
     let y = rng.vec(50);
-    for (copies, refused) in [(3usize, false), (4, true)] {
+    for (group, refused) in [(4usize, false), (5, true)] {
         let mut x = rng.vec(50);
-        x[..copies].fill(0.25);
+        x[..group].fill(0.25);
         let xy = mutual_info(&m(vec![x.clone()]), &m(vec![y.clone()]), &ksg2(3));
         let yx = mutual_info(&m(vec![y.clone()]), &m(vec![x]), &ksg2(3));
-        assert_eq!(xy.is_err(), refused, "{copies} copies: {xy:?}");
+        assert_eq!(xy.is_err(), refused, "{group} equal values: {xy:?}");
         assert!(
             matches!(yx, Err(KnnmiError::TiedValues { ref what, .. }) if what == "y") == refused
         );
