@@ -176,6 +176,44 @@ def test_every_algo_runs_and_writes_artefacts(tmp_path, algo, extra):
             assert d["truncated"].sum() == 2  # Pendulum: 200-step episodes
 
 
+WALL_CLOCK_COLUMNS = ("wall_time_s", "steps_per_s")
+
+
+@pytest.mark.parametrize("algo", ["sac", "hts-sac", "ppo"])
+def test_the_same_seed_gives_the_same_run(tmp_path, algo):
+    """Equal config and seed: equal metrics (wall clock aside), buffers and final weights;
+    the seed fixes the networks' initial weights too, so another seed differs."""
+    import torch
+
+    extra = (
+        {"layout": _write_pendulum_layout(tmp_path / "layout.json")} if algo == "hts-sac" else {}
+    )
+    runs = {}
+    for name, seed in (("a", 5), ("b", 5), ("c", 6)):
+        train(quick(algo=algo, seed=seed, **extra), tmp_path / name)
+        rows = list(csv.DictReader(open(tmp_path / name / "metrics.csv")))
+        state = torch.load(tmp_path / name / "checkpoints" / "latest.pt", weights_only=False)
+        runs[name] = (
+            [{k: v for k, v in r.items() if k not in WALL_CLOCK_COLUMNS} for r in rows],
+            state["agent"]["modules"],
+        )
+    (rows_a, nets_a), (rows_b, nets_b), (_, nets_c) = runs["a"], runs["b"], runs["c"]
+    assert rows_a == rows_b
+    for module, weights in nets_a.items():
+        for key, tensor in weights.items():
+            torch.testing.assert_close(tensor, nets_b[module][key], rtol=0, atol=0)
+    first = next(iter(nets_a))
+    assert any(not torch.equal(t, nets_c[first][k]) for k, t in nets_a[first].items())
+    if algo != "ppo":
+        with (
+            np.load(tmp_path / "a" / "replay.npz") as a,
+            np.load(tmp_path / "b" / "replay.npz") as b,
+        ):
+            assert sorted(a.files) == sorted(b.files)
+            for key in a.files:
+                np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+
+
 def test_existing_run_needs_resume(tmp_path):
     train(quick(total_steps=200), tmp_path / "run")
     with pytest.raises(FileExistsError, match="--resume"):

@@ -57,6 +57,11 @@ def evaluate_epoch(
     )
 
 
+def curriculum_level(env: Any) -> float:
+    """A terrain curriculum's mean level (NaN for any other environment)."""
+    return float(getattr(getattr(env, "unwrapped", None), "mean_level", float("nan")))
+
+
 def score_runs(runs: Sequence[Mapping[str, Any]]) -> dict[str, float]:
     """The :data:`EVAL_KEYS` of some evaluation runs (:meth:`htssac.evaluation.Trace.metrics`
     rows): mean return, forward speed (m/s over the full planned run), steps survived,
@@ -104,21 +109,26 @@ class RunSetup:
     meta: dict[str, Any]
 
 
-def start_or_resume(setup: RunSetup, agent: Any) -> tuple[dict | None, dict | None]:
-    """``(state, finished)``: a fresh run seeds the global RNGs (``(None, None)``); a resumed
-    one loads its checkpoint into ``agent`` and the RNGs (``(state, None)``), unless it
-    has nothing left to do (``(state, its summary)``, nothing loaded)."""
+def start_or_resume(
+    setup: RunSetup, make_agent: Callable[[], Any]
+) -> tuple[Any, dict | None, dict | None]:
+    """``(agent, state, finished)``.  The global RNGs are seeded from ``config.seed``
+    before ``make_agent()`` builds the networks, so the seed fixes their initial weights
+    too; a fresh run returns ``(agent, None, None)``, a resumed one loads its checkpoint
+    into the agent and the RNGs (``(agent, state, None)``), unless it has nothing left
+    to do (``(agent, state, its summary)``, nothing loaded)."""
     config = setup.config
+    ck.seed_everything(config.seed)
+    agent = make_agent()
     if not setup.resume:
-        ck.seed_everything(config.seed)
-        return None, None
+        return agent, None, None
     state = ck.load_torch(latest_checkpoint(setup.out_dir), setup.device)
     if finished_at(state, config, setup.out_dir):
         step, wall = int(state["step"]), float(state["wall_time_s"])
-        return state, run_summary(config, setup.out_dir, step, wall, state["metrics"])
+        return agent, state, run_summary(config, setup.out_dir, step, wall, state["metrics"])
     agent.load_state_dict(state["agent"])
     ck.set_rng_state(state["rng"])
-    return state, None
+    return agent, state, None
 
 
 class Epochs:
@@ -131,7 +141,7 @@ class Epochs:
     def __init__(self, setup: RunSetup, agent: Any, state: dict[str, Any] | None) -> None:
         config, out_dir, eval_env = setup.config, setup.out_dir, setup.eval_env
         self.config, self.out_dir, self.agent = config, out_dir, agent
-        self.eval_env, self.meta = eval_env, setup.meta
+        self.eval_env, self.meta, self.env = eval_env, setup.meta, setup.env
         if state is None:
             self.step, self.epoch, self.wall0, rows = 0, 0, 0.0, []
             self.recent: deque[float] = deque(maxlen=20)
@@ -212,6 +222,7 @@ class Epochs:
             "wall_time_s": self.wall0 + now - self.t_start,
             "steps_per_s": (self.step - self.step_epoch) / max(now - self.t_epoch, 1e-9),
             "train_return": float(np.mean(self.epoch_returns or self.recent or [np.nan])),
+            "curriculum_level": curriculum_level(self.env),
             **stats,
         }
         act = lambda v: self.agent.act(v, deterministic=True)  # noqa: E731

@@ -25,10 +25,11 @@ def train_off_policy(setup: RunSetup) -> dict:
     from htssac.agents import ReplayBuffer
 
     config, env, out_dir = setup.config, setup.env, setup.out_dir
-    agent = build_agent(config, setup.layout, env.action_space, setup.device)
     low, high = env.action_space.low, env.action_space.high
     rng = np.random.default_rng(config.seed)
-    state, finished = start_or_resume(setup, agent)
+    agent, state, finished = start_or_resume(
+        setup, lambda: build_agent(config, setup.layout, env.action_space, setup.device)
+    )
     if finished is not None:
         return finished
     if state is None:

@@ -20,9 +20,10 @@ def train_ppo(setup: RunSetup) -> dict:
     from htssac.agents.ppo import RolloutStorage
 
     config, env, layout = setup.config, setup.env, setup.layout
-    agent = build_agent(config, layout, env.action_space, setup.device)
     n_envs = config.n_envs
-    state, finished = start_or_resume(setup, agent)
+    agent, state, finished = start_or_resume(
+        setup, lambda: build_agent(config, setup.layout, env.action_space, setup.device)
+    )
     if finished is not None:
         return finished
     it = 0 if state is None else state["iteration"]
