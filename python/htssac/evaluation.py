@@ -14,7 +14,10 @@ steps records the robot's state every step.  The metrics:
 * ``y_dev`` (m): mean |y − y₀|, ``y_dev_final``, ``y_var`` (variance of y);
 * ``energy`` (J): Σ of the environment's per-step mechanical energy Σ|τ·ω|·dt, ``power``
   (W) over the survived time, ``return`` (Σ reward); per terrain also ``energy_per_m``
-  (J/m, the cost of transport: all runs' energy over all runs' forward distance).
+  (J/m, the cost of transport: all runs' energy over all runs' forward distance);
+* ``body_contact_share``: the share of the survived steps in which anything but a foot
+  (the body, a hip, a knee) touched the ground (NaN for an environment that does not
+  report ``info["body_contact"]``).
 
 Written under ``RUN_DIR/eval/``: ``summary.csv``/``summary.md`` (one row per terrain,
 mean over episodes), ``episodes.csv`` (one row per episode), ``eval.json``, overview PNGs
@@ -37,13 +40,13 @@ from typing import Any
 import numpy as np
 
 from .checks import positive_int
-from .choices import CHECKPOINT_CHOICES
+from .choices import CHECKPOINT_CHOICES, TERRAIN_NAMES, TRAINING_TERRAINS
 from .fileio import atomic_write_bytes, atomic_write_csv, atomic_write_json, atomic_write_text
 from .outputs import atomic_savefig, markdown_table, pyplot, tidy_markdown
 from .training.config import LAIKAGO_ID, is_laikago_env
 from .training.run_folder import EVAL_DIR, EVAL_FILE, trace_file
 
-TERRAINS: tuple[str, ...] = ("flat", "slope", "stairs", "rough")
+TERRAINS = TERRAIN_NAMES
 ENV_ID = LAIKAGO_ID
 LEG_NAMES = ("FR", "FL", "RR", "RL")
 
@@ -85,8 +88,12 @@ def walks(speed: float, fell: bool, steps_survived: int, steps: int = EVAL_STEPS
     return (not fell) and int(steps_survived) >= int(steps) and float(speed) >= WALK_SPEED
 
 
-def parse_terrains(spec: str | Sequence[str] | None) -> list[str]:
-    """``"all"`` / ``None`` → the four terrains; ``"flat,slope"`` → those (validated)."""
+def parse_terrains(spec: str | Sequence[str] | None, training: bool = False) -> list[str]:
+    """``"all"`` / ``None`` → the four terrains; ``"flat,slope"`` → those (validated).
+
+    ``training``: terrains to train on, where ``"curriculum"`` (all four in a mixture)
+    is one more."""
+    valid = TRAINING_TERRAINS if training else TERRAINS
     if spec is not None and not isinstance(spec, str):
         if not isinstance(spec, Sequence) or not all(isinstance(t, str) for t in spec):
             raise ValueError(f"terrains must be a comma list or a list of names, got {spec!r}")
@@ -94,9 +101,9 @@ def parse_terrains(spec: str | Sequence[str] | None) -> list[str]:
         return list(TERRAINS)
     items = spec.split(",") if isinstance(spec, str) else list(spec)
     out = [t.strip() for t in items if t.strip()]
-    bad = [t for t in out if t not in TERRAINS]
+    bad = [t for t in out if t not in valid]
     if bad:
-        raise ValueError(f"unknown terrain(s) {bad}; valid: all or {list(TERRAINS)}")
+        raise ValueError(f"unknown terrain(s) {bad}; valid: all or {list(valid)}")
     if not out:
         raise ValueError("no terrain given")
     return list(dict.fromkeys(out))
@@ -168,6 +175,9 @@ class Trace:
     reward: np.ndarray  # (T+1,), 0 at reset
     fell: bool
     frames: list[np.ndarray] | None = None
+    body_contact: np.ndarray | None = None
+    """(T+1,) 1.0 where anything but a foot touched the ground, NaN where the environment
+    does not say; ``None`` for a trace stored before it was recorded."""
 
     @property
     def survived(self) -> int:
@@ -202,7 +212,16 @@ class Trace:
             "energy": energy,
             "power": energy / (s * self.dt),
             "return": float(self.reward.sum()),
+            "body_contact_share": self.body_contact_share(),
         }
+
+    def body_contact_share(self) -> float:
+        """Share of the run's steps in which anything but a foot touched the ground (NaN
+        when not recorded)."""
+        if self.body_contact is None or self.survived == 0:
+            return math.nan
+        touched = self.body_contact[1:]
+        return math.nan if np.isnan(touched).any() else float(touched.mean())
 
     def speed_curve(self) -> np.ndarray:
         """Forward speed Δx/dt per step, zero after the end (length ``steps``)."""
@@ -218,6 +237,7 @@ class Trace:
         np.savez_compressed(
             buf,
             **{name: getattr(self, name) for name in _TRACE_PER_STEP},
+            **({} if self.body_contact is None else {"body_contact": self.body_contact}),
             fell=np.bool_(self.fell),
             dt=np.float64(self.dt),
             steps=np.int64(self.steps),
@@ -244,6 +264,7 @@ class Trace:
             dt=float(arrays["dt"]),
             fell=bool(arrays["fell"]),
             **{name: arrays[name] for name in _TRACE_PER_STEP},
+            body_contact=arrays.get("body_contact"),
         )
 
 
@@ -316,6 +337,7 @@ def rollout(
         reward=np.asarray(reward),
         fell=fell,
         frames=frames,
+        body_contact=arr["body_contact"][:, 0],
     )
 
 
@@ -327,6 +349,7 @@ _INFO_KEYS = {
     "joint_angles": 12,
     "joint_velocities": 12,
     "joint_torques": 12,
+    "body_contact": 1,
 }
 
 
@@ -334,7 +357,7 @@ def _record(recs: dict[str, list[Any]], info: Mapping[str, Any]) -> None:
     for key, width in _INFO_KEYS.items():
         if key in info:
             recs[key].append(np.asarray(info[key]).reshape(-1)[:width])
-        elif key == "base_position":
+        elif key in ("base_position", "body_contact"):  # unknown, not zero
             recs[key].append(np.full(width, np.nan))
         else:
             recs[key].append(np.zeros(width))
@@ -479,6 +502,7 @@ SUMMARY_COLUMNS = [
     "power",
     "energy_per_m",
     "return_mean",
+    "body_contact_share",
 ]
 EPISODE_COLUMNS = [
     "terrain",
@@ -500,6 +524,7 @@ EPISODE_COLUMNS = [
     "energy",
     "power",
     "return",
+    "body_contact_share",
 ]
 
 
@@ -536,6 +561,9 @@ def summarize(terrain: str, rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]
         if distance >= MIN_TRANSPORT_DISTANCE * len(rows)
         else math.nan,
         "return_mean": mean("return"),
+        "body_contact_share": mean("body_contact_share")
+        if all("body_contact_share" in r for r in rows)
+        else math.nan,
     }
 
 

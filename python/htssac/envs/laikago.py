@@ -35,8 +35,10 @@ Conventions (DESIGN.md "Laikago environment"):
   ``|roll| > 0.8`` rad, or ``|pitch| > 0.8`` rad (≈ 46°).  Truncation after
   ``episode_steps`` control steps (default 1000 = 10 s).
 * ``info`` of every reset and step (true, noise-free values): ``base_position`` (3,),
-  ``base_velocity`` (3,, world frame), ``rpy`` (3,), ``foot_contacts`` (4, bool: the toe
-  link touches a terrain body with a positive normal force), ``joint_angles``,
+  ``base_velocity`` (3,, world frame), ``rpy`` (3,), ``foot_contacts`` (4, bool: the foot, the toe
+  sphere or the lower leg's tip within ``FOOT_REACH`` of the toe's centre, touches a
+  terrain body with a positive normal force; the observation's contact channels are the
+  same), ``body_contact`` (bool: anything but a foot touches the terrain), ``joint_angles``,
   ``joint_velocities``, ``joint_torques`` (12, SDK convention; torques of the last
   physics step), ``energy`` (Σ over joints and physics steps of |τ·q̇|·dt in this control
   step, J), ``fell`` (the fall rule above), ``x_progress`` (base x − start x),
@@ -101,6 +103,10 @@ _NOISE_GROUPS = (
 
 MAX_TILT = 0.8
 """Fall rule: |roll| or |pitch| above this (rad) ends the episode."""
+
+FOOT_REACH = 0.05
+"""How far (m) from the toe sphere's centre a contact of the lower leg still counts as the
+foot's: the leg's tip, 2.7 cm from the toe's centre, is part of the foot."""
 
 SETTLE_STEPS = 300
 """Physics steps the robot holds the standing pose after spawning, before the saved state."""
@@ -356,6 +362,8 @@ class LaikagoEnv(gym.Env):
         except KeyError as exc:  # pragma: no cover - guards a changed URDF
             raise RuntimeError(f"{rs.urdf} lacks joint/link {exc}") from None
         self._toe_index = {link: i for i, link in enumerate(self._toes)}
+        # the lower leg carries the toe: its tip touches the ground beside the toe sphere
+        self._shin_index = {self._joints[3 * i + 2]: i for i in range(4)}
         for i, j in enumerate(self._joints):
             c.resetJointState(self._robot, j, float(self._stand_urdf[i]), 0.0)
         self._disable_velocity_motors()
@@ -386,7 +394,9 @@ class LaikagoEnv(gym.Env):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        """Start an episode; ``seed`` fixes noise (and the rough heightfield)."""
+        """Start an episode; ``seed`` fixes noise (and the rough heightfield).
+
+        ``options={"start_yaw": rad}`` turns the robot in place to that heading first."""
         super().reset(seed=seed)
         if self.terrain.needs_seed:
             if self.terrain_seed is not None:
@@ -404,6 +414,14 @@ class LaikagoEnv(gym.Env):
             self._client.restoreState(self._saved_state)
             self._motor.set_state(self._saved_motor)
             self._disable_velocity_motors()
+        yaw = (options or {}).get("start_yaw")
+        if yaw:  # turn the settled robot in place: a random heading for training
+            yaw = number("start_yaw", yaw)
+            c = self._client
+            pos, orn = self._get_base(self._robot)
+            turn = c.getQuaternionFromEuler((0.0, 0.0, yaw))
+            _, orn = c.multiplyTransforms((0, 0, 0), turn, (0, 0, 0), orn)
+            c.resetBasePositionAndOrientation(self._robot, pos, orn)
         self._last_tau = np.zeros(12)
         self._energy = 0.0
         self._steps = 0
@@ -500,12 +518,7 @@ class LaikagoEnv(gym.Env):
         # This reading is also the first physics step's input of the next control step.
         states = self._get_joint_states(robot, self._joints)
         self._states = states
-        contacts = [0.0, 0.0, 0.0, 0.0]
-        toe_index, terrain = self._toe_index, self._terrain_bodies
-        for cp in self._get_contacts(bodyA=robot):
-            i = toe_index.get(cp[3])
-            if i is not None and cp[9] > 0.0 and cp[2] in terrain:
-                contacts[i] = 1.0
+        contacts, body_contact = self._ground_contacts(robot)
         true = np.array(
             pos
             + rpy
@@ -549,8 +562,36 @@ class LaikagoEnv(gym.Env):
             "x_progress": float(pos[0] - self._start[0]),
             "invalid_action_count": self._invalid,
             "terrain_height": ground,
+            "body_contact": body_contact,
         }
         return obs.astype(np.float32), info
+
+    def _ground_contacts(self, robot: int) -> tuple[list[float], bool]:
+        """Per leg, whether its foot touches the terrain, and whether anything else does.
+
+        A foot is the toe sphere and the tip of the lower leg, which in about a fifth of
+        the steps touches the ground beside the toe or instead of it: a lower-leg contact
+        within :data:`FOOT_REACH` of the toe's centre is the foot's.  Only contacts with a
+        positive normal force count."""
+        contacts = [0.0, 0.0, 0.0, 0.0]
+        body_contact = False
+        toe_index, shin_index, terrain = self._toe_index, self._shin_index, self._terrain_bodies
+        for cp in self._get_contacts(bodyA=robot):
+            if cp[9] <= 0.0 or cp[2] not in terrain:
+                continue
+            link = cp[3]
+            i = toe_index.get(link)
+            if i is None:
+                i = shin_index.get(link)
+                if i is not None:
+                    toe = self._client.getLinkState(robot, self._toes[i])[4]
+                    if math.dist(toe, cp[5]) > FOOT_REACH:
+                        i = None
+            if i is None:
+                body_contact = True
+            else:
+                contacts[i] = 1.0
+        return contacts, body_contact
 
     def render(self) -> np.ndarray | None:
         """An RGB frame (H, W, 3) uint8 from a chase camera (TinyRenderer, headless)."""
