@@ -21,7 +21,7 @@ def _register_envs() -> None:
     if ENV_ID not in gymnasium.registry:
         gymnasium.register(
             id=ENV_ID,
-            entry_point="htssac.envs.laikago:LaikagoEnv",
+            entry_point="htssac.envs.curriculum:make_laikago",
             max_episode_steps=None,
         )
 

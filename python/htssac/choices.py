@@ -19,6 +19,16 @@ ENCODERS: tuple[str, ...] = ("flat", "grouped")
 PRECISIONS: tuple[str, ...] = ("fp32", "bf16")
 """Precisions of the off-policy updates (``bf16``: autocast products)."""
 
+TERRAIN_NAMES: tuple[str, ...] = ("flat", "slope", "stairs", "rough")
+"""The Laikago's terrains (:mod:`htssac.envs.terrain`), in the order reports list them."""
+
+CURRICULUM = "curriculum"
+"""The training terrain that is all of them: a mixture with a difficulty curriculum
+(:mod:`htssac.envs.curriculum`).  Evaluation runs on the terrains themselves."""
+
+TRAINING_TERRAINS: tuple[str, ...] = (*TERRAIN_NAMES, CURRICULUM)
+"""What a run can train on."""
+
 CHECKPOINT_CHOICES: tuple[str, ...] = ("latest", "best", "confirmed")
 """The checkpoints a policy loads from: the last one, the best evaluated epoch's, or the
 epoch that ``htssac confirm`` chose on validation runs."""

@@ -141,7 +141,8 @@ def plan_runs(
         raise ValueError("give at least one algorithm and one terrain")
     from htssac.evaluation import parse_terrains
 
-    terrain_list = parse_terrains(terrain_list)  # "all" → the four; unknown ones refused
+    # "all" → the four; "curriculum" → one run on all of them; unknown ones refused
+    terrain_list = parse_terrains(terrain_list, training=True)
     if base_config is None:
         from htssac.training import TrainConfig
 

@@ -7,7 +7,7 @@ import json
 import math
 from pathlib import Path
 
-from htssac.choices import ALGOS
+from htssac.choices import ALGOS, TRAINING_TERRAINS
 from htssac.training.run_folder import CONFIG_FILE
 
 HELP = "train an agent (sac, td-sac, hts-sac, td3, ddpg, ppo) or resume a run"
@@ -39,8 +39,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--algo", choices=ALGOS, help="algorithm (config default: sac)", **arg)
     parser.add_argument(
         "--terrain",
-        choices=("flat", "slope", "stairs", "rough"),
-        help="Laikago terrain (config default: flat)",
+        choices=TRAINING_TERRAINS,
+        help="Laikago terrain (config default: flat); curriculum: all four in a mixture "
+        "with a difficulty curriculum ([env_options.curriculum] sets it up)",
         **arg,
     )
     parser.add_argument(

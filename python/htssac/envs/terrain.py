@@ -18,8 +18,7 @@ import pybullet
 import pybullet_data
 
 from htssac.checks import integer, number
-
-TERRAIN_NAMES: tuple[str, ...] = ("flat", "slope", "stairs", "rough")
+from htssac.choices import TERRAIN_NAMES
 
 _FRICTION = 1.0
 _COLOR_A = (0.55, 0.5, 0.45, 1.0)

@@ -5,18 +5,27 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
+from htssac.choices import CURRICULUM
+
 from .config import TrainConfig
 
 EVAL_SEED_OFFSET = 1_000_003
 """The evaluation environment is seeded with ``seed + EVAL_SEED_OFFSET``."""
 
 
-def make_env(config: TrainConfig) -> gym.Env:
-    """``gymnasium.make(config.env_id, **config.env_kwargs)`` (Box observations and actions)."""
+def make_env(config: TrainConfig, evaluation: bool = False) -> gym.Env:
+    """``gymnasium.make(config.env_id, **config.env_kwargs)`` (Box observations and actions).
+
+    ``evaluation``: the environment of training's per-epoch evaluation; for a terrain
+    curriculum that is its evaluation version (every terrain in turn, at its evaluation
+    size, levels fixed: :mod:`htssac.envs.curriculum`)."""
     if config.is_laikago:
         import htssac.envs  # noqa: F401  (registers htssac/Laikago-v0)
+    kwargs = config.env_kwargs
+    if evaluation and config.is_laikago and config.terrain == CURRICULUM:
+        kwargs["curriculum"] = {**(kwargs.get("curriculum") or {}), "evaluate": True}
     try:
-        env = gym.make(config.env_id, **config.env_kwargs)
+        env = gym.make(config.env_id, **kwargs)
     except gym.error.Error as exc:
         raise ValueError(f"cannot make environment {config.env_id!r}: {exc}") from None
     except TypeError as exc:  # an env_options key the environment does not take
@@ -36,9 +45,13 @@ def episode_seed(seed: int, episode: int) -> int:
 
 
 def env_rng_state(env: gym.Env | None) -> dict | None:
-    """The environment's own RNG state (``np_random``), for checkpoints."""
+    """The environment's own RNG state (``np_random``), for checkpoints; an environment
+    with more state than that (a terrain curriculum's levels) gives its ``resume_state()``."""
+    base = getattr(env, "unwrapped", None)
+    if hasattr(base, "resume_state"):
+        return {"resume_state": base.resume_state()}
     try:
-        return env.unwrapped.np_random.bit_generator.state
+        return base.np_random.bit_generator.state
     except AttributeError:
         return None
 
@@ -52,6 +65,9 @@ def start_env(env: gym.Env, seed: int, rng_state: dict | None = None) -> tuple[n
     """
     out = env.reset(seed=int(seed))
     if rng_state is not None:
-        env.unwrapped.np_random.bit_generator.state = rng_state
+        if "resume_state" in rng_state:
+            env.unwrapped.load_resume_state(rng_state["resume_state"])
+        else:
+            env.unwrapped.np_random.bit_generator.state = rng_state
         out = env.reset()
     return out

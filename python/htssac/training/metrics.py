@@ -25,7 +25,10 @@ METRIC_COLUMNS = (
     "alpha",
     "q_loss",
     "pi_loss",
+    "curriculum_level",
 )
+"""``curriculum_level``: a terrain curriculum's mean level over its terrains at the epoch's
+end (:attr:`htssac.envs.curriculum.TerrainCurriculumEnv.mean_level`; NaN otherwise)."""
 
 
 class MetricsLog:

@@ -90,7 +90,7 @@ def _train_locked(config: TrainConfig, out_dir: Path, resume: bool, lock: RunFol
             started = True
 
         if config.eval_episodes and config.eval_steps:
-            eval_env = HistoryWrapper(make_env(config), layout)
+            eval_env = HistoryWrapper(make_env(config, evaluation=True), layout)
         _note_if_no_updates(config)
         loop = train_ppo if config.algo == "ppo" else train_off_policy
         meta = _meta(raw_env, names, layout)
