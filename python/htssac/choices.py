@@ -32,3 +32,7 @@ TRAINING_TERRAINS: tuple[str, ...] = (*TERRAIN_NAMES, CURRICULUM)
 CHECKPOINT_CHOICES: tuple[str, ...] = ("latest", "best", "confirmed")
 """The checkpoints a policy loads from: the last one, the best evaluated epoch's, or the
 epoch that ``htssac confirm`` chose on validation runs."""
+
+STORED = "stored"
+"""One more source of a policy: the actor a run's last evaluation ran (``eval/policy.pt``),
+what a results store keeps of a run's weights."""

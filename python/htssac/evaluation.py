@@ -29,6 +29,7 @@ mean over episodes), ``episodes.csv`` (one row per episode), ``eval.json``, over
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import time
@@ -40,11 +41,11 @@ from typing import Any
 import numpy as np
 
 from .checks import positive_int
-from .choices import CHECKPOINT_CHOICES, TERRAIN_NAMES, TRAINING_TERRAINS
+from .choices import CHECKPOINT_CHOICES, STORED, TERRAIN_NAMES, TRAINING_TERRAINS
 from .fileio import atomic_write_bytes, atomic_write_csv, atomic_write_json, atomic_write_text
 from .outputs import atomic_savefig, markdown_table, pyplot, tidy_markdown
 from .training.config import LAIKAGO_ID, is_laikago_env
-from .training.run_folder import EVAL_DIR, EVAL_FILE, trace_file
+from .training.run_folder import EVAL_DIR, EVAL_FILE, POLICY_FILE, trace_file
 
 TERRAINS = TERRAIN_NAMES
 ENV_ID = LAIKAGO_ID
@@ -794,19 +795,21 @@ def evaluate_run(
         raise FileNotFoundError(f"run folder not found: {run}")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    if policy is None:
-        from htssac.training.policy import load_policy
+    from htssac.training.machine import provenance
+    from htssac.training.policy import Policy, load_policy, save_policy
 
+    if policy is None:
         policy = load_policy(run, checkpoint=checkpoint)
-    meta = {"run": str(run), "algo": getattr(policy, "algo", None)}
+    meta = {"run": str(run), "algo": getattr(policy, "algo", None), "provenance": provenance()}
     if getattr(policy, "checkpoint", None) is not None:
         meta.update(checkpoint=policy.checkpoint, checkpoint_step=policy.step)
     layout = getattr(policy, "layout", None)
     if layout is not None:
         meta["layout_width"] = int(layout.width)
-    return evaluate_policy(
+    out = Path(out_dir or run / EVAL_DIR)
+    result = evaluate_policy(
         policy,
-        out_dir or run / EVAL_DIR,
+        out,
         terrains=terrains,
         steps=steps,
         episodes=episodes,
@@ -816,3 +819,79 @@ def evaluate_run(
         meta=meta,
         log=log,
     )
+    if isinstance(policy, Policy):  # the actor evaluated, so that this can run again
+        save_policy(policy, out / POLICY_FILE)
+    return result
+
+
+RECHECK_DIGITS = 6
+"""Significant digits to which a re-run evaluation must equal the stored one (the
+tables print 2 to 4)."""
+
+
+def recheck_run(
+    run_dir: str | os.PathLike[str],
+    out_dir: str | os.PathLike[str],
+    log: Callable[[str], None] | None = print,
+) -> list[str]:
+    """Evaluate a run's stored actor (``eval/policy.pt``) again with its stored settings
+    (terrains, steps, episodes, seed of ``eval/eval.json``) into ``out_dir`` and compare
+    every number of the summary with the stored one to :data:`RECHECK_DIGITS` significant
+    digits.  Returns the differences, one line each (empty: reproduced)."""
+    run = Path(run_dir)
+    stored = _read_eval_json(run / EVAL_DIR / EVAL_FILE)
+    if Path(out_dir).resolve() == (run / EVAL_DIR).resolve():
+        raise ValueError(f"recheck writes beside the stored evaluation, not over it: {out_dir}")
+    result = evaluate_run(
+        run,
+        terrains=stored["terrains"],
+        steps=stored["steps"],
+        episodes=stored["episodes"],
+        seed=stored.get("seed", 0),
+        out_dir=out_dir,
+        log=log,
+        checkpoint=STORED,
+    )
+    return summary_differences(stored["summary"], result["summary"])
+
+
+def summary_differences(
+    stored: Sequence[Mapping[str, Any]], new: Sequence[Mapping[str, Any]]
+) -> list[str]:
+    """The summary numbers (per terrain) that differ to :data:`RECHECK_DIGITS` digits."""
+
+    def same(a: Any, b: Any) -> bool:
+        a, b = (math.nan if v is None else float(v) for v in (a, b))  # JSON keeps NaN as null
+        if math.isnan(a) or math.isnan(b):
+            return math.isnan(a) and math.isnan(b)
+        return f"{a:.{RECHECK_DIGITS}g}" == f"{b:.{RECHECK_DIGITS}g}"
+
+    old_rows = {r["terrain"]: r for r in stored}
+    out = []
+    for row in new:
+        old = old_rows.get(row["terrain"])
+        if old is None:
+            out.append(f"{row['terrain']}: not in the stored evaluation")
+            continue
+        for key, value in row.items():
+            if key == "terrain" or key not in old:  # a column added since it was stored
+                continue
+            if not same(old[key], value):
+                out.append(f"{row['terrain']} {key}: stored {old[key]}, now {value}")
+    return out
+
+
+def _read_eval_json(path: Path) -> dict[str, Any]:
+    """A stored ``eval.json``, or one readable error naming it."""
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise FileNotFoundError(f"no stored evaluation to recheck: {path} is missing") from None
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{path}: not a readable evaluation ({exc})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: not an evaluation (not a JSON object)")
+    missing = [k for k in ("terrains", "steps", "episodes", "summary") if k not in data]
+    if missing:
+        raise ValueError(f"{path}: not an evaluation (it lacks {', '.join(missing)})")
+    return data

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
-from htssac.choices import CHECKPOINT_CHOICES
+from htssac.choices import CHECKPOINT_CHOICES, STORED
 from htssac.evaluation import EVAL_CHECKPOINT, EVAL_EPISODES, EVAL_STEPS, EVAL_TERRAINS
 
 HELP = "evaluate a trained run on terrains: speed, falls, yaw MSE, Y deviation, traces, plots"
@@ -13,7 +14,9 @@ DESCRIPTION = (
     "RUN_DIR/eval/, tables (Markdown, CSV) of average forward speed (distance / full run "
     "duration), fall rate, steps survived, yaw-angle MSE, Y deviation and variance, energy; "
     "PNG plots (speed curve, path, roll/pitch/yaw, foot-contact timeline, joints, energy) "
-    "and optionally a GIF."
+    "and optionally a GIF, and the actor it evaluated (eval/policy.pt).  A stored run (a "
+    "results store's copy: no checkpoints/) is evaluated from that actor; --recheck runs "
+    "its stored evaluation again and says whether every number comes out the same."
 )
 
 
@@ -27,12 +30,21 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of episode 0 (then +1, ...)")
     parser.add_argument(
         "--checkpoint",
-        choices=CHECKPOINT_CHOICES,
-        default=EVAL_CHECKPOINT,
+        choices=(*CHECKPOINT_CHOICES, STORED),
+        default=argparse.SUPPRESS,
         help=(
             "latest: the last checkpoint; best: the best evaluated epoch's (checkpoints/best.pt); "
-            "confirmed: the epoch htssac confirm chose (checkpoints/confirmed.pt)"
+            "confirmed: the epoch htssac confirm chose (checkpoints/confirmed.pt); stored: the "
+            f"actor of the last evaluation (eval/policy.pt). Default: {EVAL_CHECKPOINT}, or "
+            "stored for a run without checkpoints/"
         ),
+    )
+    parser.add_argument(
+        "--recheck",
+        action="store_true",
+        help="evaluate the stored actor again with the stored settings (eval/eval.json) into "
+        "--out (omitted: a temporary folder) and compare every summary number; exit 1 if "
+        "any differs",
     )
     parser.add_argument("--gif", action="store_true", help="also write a GIF of episode 0")
     parser.add_argument(
@@ -42,7 +54,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from htssac.evaluation import evaluate_run, parse_terrains
+    from htssac.training.run_folder import CHECKPOINT_DIR
 
+    if args.recheck:
+        return _recheck(args)
+    checkpoint = getattr(args, "checkpoint", None)
+    if checkpoint is None:
+        stored_only = not (Path(args.run_dir) / CHECKPOINT_DIR).is_dir()
+        checkpoint = STORED if stored_only else EVAL_CHECKPOINT
     evaluate_run(
         args.run_dir,
         terrains=parse_terrains(args.terrains),
@@ -51,6 +70,28 @@ def run(args: argparse.Namespace) -> int:
         gif=args.gif,
         seed=args.seed,
         out_dir=getattr(args, "out", None),
-        checkpoint=args.checkpoint,
+        checkpoint=checkpoint,
+    )
+    return 0
+
+
+def _recheck(args: argparse.Namespace) -> int:
+    import tempfile
+
+    from htssac.evaluation import RECHECK_DIGITS, recheck_run
+
+    given = [f"--{k}" for k in ("checkpoint", "gif") if getattr(args, k, False)]
+    if given:
+        raise ValueError(f"--recheck takes the stored actor and settings; drop {', '.join(given)}")
+    with tempfile.TemporaryDirectory(prefix="htssac-recheck-") as scratch:
+        differences = recheck_run(args.run_dir, getattr(args, "out", scratch))
+    if differences:
+        print(f"recheck: {len(differences)} number(s) differ from the stored evaluation:")
+        for line in differences:
+            print(f"  {line}")
+        return 1
+    print(
+        f"recheck: the stored evaluation of {args.run_dir} is reproduced "
+        f"(every summary number to {RECHECK_DIGITS} significant digits)"
     )
     return 0

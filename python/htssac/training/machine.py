@@ -102,3 +102,39 @@ def describe_machine(device: torch.device) -> dict[str, Any]:
         "pybullet": version("pybullet"),
         "htssac": htssac_version,  # the code that runs, not what pip installed
     }
+
+
+def source_commit(folder: str | os.PathLike[str] = ".") -> dict[str, Any] | None:
+    """The git commit checked out in ``folder`` and whether tracked files differ from it
+    (``None`` outside a git checkout, or without git): where the code that ran came from,
+    when it was installed from that checkout."""
+    import subprocess
+
+    def git(*args: str) -> str:
+        done = subprocess.run(
+            ["git", "-C", str(folder), *args], capture_output=True, text=True, timeout=10
+        )
+        if done.returncode != 0:
+            raise OSError(done.stderr.strip())
+        return done.stdout.strip()
+
+    try:
+        commit = git("rev-parse", "HEAD")
+        dirty = bool(git("status", "--porcelain", "--untracked-files=no"))
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return {"commit": commit, "modified": dirty}
+
+
+def provenance(device: torch.device | None = None) -> dict[str, Any]:
+    """Where a result came from: the checkout's commit (:func:`source_commit`), the
+    command line, the time (UTC) and the machine (:func:`describe_machine`)."""
+    import sys
+    import time
+
+    return {
+        "source": source_commit(),
+        "command": " ".join([os.path.basename(sys.argv[0]), *sys.argv[1:]]),
+        "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "machine": describe_machine(device or torch.device("cpu")),
+    }

@@ -9,11 +9,19 @@ from typing import Any
 import numpy as np
 import torch
 
+from htssac.choices import STORED
 from htssac.layout import HistoryLayout
 
 from . import checkpoint as ck
 from .config import TrainConfig
-from .run_folder import CONFIG_FILE, LAYOUT_FILE, checkpoint_file, epoch_policy_file
+from .run_folder import (
+    CONFIG_FILE,
+    EVAL_DIR,
+    LAYOUT_FILE,
+    POLICY_FILE,
+    checkpoint_file,
+    epoch_policy_file,
+)
 
 
 class Policy:
@@ -30,11 +38,13 @@ class Policy:
         layout: HistoryLayout,
         checkpoint: str = "latest",
         step: int | None = None,
+        meta: dict[str, Any] | None = None,
     ) -> None:
         self._agent = agent
         self.config = config
         self.layout = layout
         self.checkpoint, self.step = checkpoint, step
+        self.meta = dict(meta or {})  # the action box and channels, as checkpoints keep them
         self.algo = config.algo
         self.env_id = config.env_id
         self.env_kwargs = config.env_kwargs
@@ -64,10 +74,20 @@ def load_policy(
     run_dir: str | os.PathLike[str], device: str = "cpu", checkpoint: str = "latest"
 ) -> Policy:
     """The deterministic policy of ``run_dir``'s ``checkpoint``: ``"latest"`` (the last
-    checkpoint), ``"best"`` (the best evaluated epoch's, ``checkpoints/best.pt``) or
-    ``"confirmed"`` (the epoch ``htssac confirm`` chose, ``checkpoints/confirmed.pt``)."""
+    checkpoint), ``"best"`` (the best evaluated epoch's, ``checkpoints/best.pt``),
+    ``"confirmed"`` (the epoch ``htssac confirm`` chose, ``checkpoints/confirmed.pt``) or
+    ``"stored"`` (the actor its evaluation ran, ``eval/policy.pt``: a stored run has only
+    that)."""
     run_dir = Path(run_dir)
     _check_run_folder(run_dir)
+    if checkpoint == STORED:
+        path = run_dir / EVAL_DIR / POLICY_FILE
+        if not path.is_file():
+            raise FileNotFoundError(
+                f"{run_dir} keeps no evaluated actor ({EVAL_DIR}/{POLICY_FILE}): it was "
+                "evaluated before actors were stored, or never"
+            )
+        return _load(run_dir, path, STORED, device)
     path = checkpoint_file(run_dir, checkpoint)
     if checkpoint == "best" and not path.is_file():
         raise FileNotFoundError(
@@ -123,4 +143,23 @@ def _load(run_dir: Path, path: Path, checkpoint: str, device: str) -> Policy:
             f"{run_dir}: the checkpoint does not fit its config.json/layout.json ({first})"
         ) from None
     agent.deployed_actor.eval()
-    return Policy(agent, config, layout, checkpoint, int(state["step"]))
+    # a stored actor names the checkpoint it was saved from: the one its evaluation ran
+    source = state.get("from_checkpoint", checkpoint)
+    return Policy(agent, config, layout, source, int(state["step"]), meta)
+
+
+def save_policy(policy: Policy, path: str | os.PathLike[str]) -> None:
+    """Write ``policy``'s actor (weights only, with the checkpoint it came from) so that
+    :func:`load_policy` with ``checkpoint="stored"`` rebuilds it next to the run's
+    ``config.json`` and ``layout.json``; atomic."""
+    actor = policy._agent.deployed_actor.state_dict()
+    ck.save_torch(
+        Path(path),
+        {
+            "algo": policy.algo,
+            "step": policy.step,
+            "from_checkpoint": policy.checkpoint,
+            "agent": {"modules": {"actor": {k: v.detach().cpu() for k, v in actor.items()}}},
+            "meta": policy.meta,
+        },
+    )

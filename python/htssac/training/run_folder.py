@@ -10,6 +10,7 @@
     RUN/checkpoints/epochs/policy-<step>.pt  every evaluated epoch's policy (``keep_epochs``)
     RUN/checkpoints/confirmed.pt  the epoch ``htssac confirm`` chose; RUN/confirm.json why
     RUN/eval/          htssac evaluate's output   RUN/.lock         held while training
+    RUN/eval/policy.pt the actor it evaluated (weights only: what a results store keeps)
     RUN/run.json       a sweep's name for the run (algo, terrain, seed, tag)
 
 Torch-free (the checkpoint file itself is :mod:`.checkpoint`'s), so reports and sweeps
@@ -46,6 +47,7 @@ EPOCHS_DIR = "epochs"  # under CHECKPOINT_DIR: every evaluated epoch's policy (k
 CONFIRM_FILE = "confirm.json"  # htssac confirm's validation scores and choice
 EVAL_DIR = "eval"
 EVAL_FILE = "eval.json"  # under EVAL_DIR: htssac evaluate's settings and results
+POLICY_FILE = "policy.pt"  # under EVAL_DIR: the actor htssac evaluate evaluated
 LOCK_FILE = ".lock"
 RUN_SPEC_FILE = "run.json"
 MACHINES_FILE = "machines.json"  # one entry per training session: where and on what
@@ -59,12 +61,14 @@ def trace_file(episode: int) -> str:
 RESULT_FILES = (
     CONFIG_FILE, LAYOUT_FILE, METRICS_FILE, RUN_SPEC_FILE, MACHINES_FILE, CONFIRM_FILE,
     f"{EVAL_DIR}/*.csv", f"{EVAL_DIR}/*.json", f"{EVAL_DIR}/*.md", f"{EVAL_DIR}/*/{trace_file(0)}",
-    STATUS_FILE,
+    f"{EVAL_DIR}/{POLICY_FILE}", STATUS_FILE,
 )  # fmt: skip
 """Glob patterns of a run's small results, the status last: what a results store keeps
 (no checkpoint, buffer, TensorBoard log or figure; every figure is rebuilt from these).
 Of the evaluation traces only episode 0's per terrain, the one the plots show: ten runs
-on four terrains would be about 10 MB a run, where every table needs only the CSVs."""
+on four terrains would be about 10 MB a run, where every table needs only the CSVs.  The
+evaluated actor (``eval/policy.pt``, its weights only: 0.1 to 1 MB) is kept so that a
+stored evaluation can be run again (``htssac evaluate RUN --recheck``)."""
 
 FIXED_ON_RESUME = (
     "algo", "env_id", "terrain", "env_options", "encoder", "hidden_sizes", "history", "seed",

@@ -1,0 +1,89 @@
+"""A stored run keeps the actor it was evaluated with, and its evaluation runs again."""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+
+import pytest
+
+pytest.importorskip("pybullet")
+
+from htssac.cli import main  # noqa: E402
+from htssac.evaluation import evaluate_run  # noqa: E402
+from htssac.store import ResultsStore  # noqa: E402
+from htssac.training import TrainConfig, load_policy, train  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def stored_run(tmp_path_factory):
+    """A tiny Laikago SAC run, evaluated on two terrains, then kept in a results store
+    and its run folder (with the checkpoints) removed, as a fresh clone has it."""
+    root = tmp_path_factory.mktemp("recheck")
+    run = root / "run"
+    config = TrainConfig(
+        env_id="htssac/Laikago-v0",
+        terrain="curriculum",
+        env_options={"episode_steps": 60, "curriculum": {"levels": 2}},
+        total_steps=200,
+        steps_per_epoch=100,
+        start_steps=100,
+        update_after=100,
+        update_every=50,
+        batch_size=16,
+        hidden_sizes=(16, 16),
+        eval_episodes=0,
+        save_replay=False,
+        progress=False,
+    )
+    train(config, run)
+    evaluate_run(run, terrains="flat,rough", steps=40, episodes=2, log=None)
+    stored = ResultsStore(root / "store").publish("sac-curriculum-s0", run)
+    shutil.rmtree(run)
+    return stored
+
+
+def test_a_stored_run_keeps_its_actor_and_provenance(stored_run):
+    assert (stored_run / "eval" / "policy.pt").is_file()
+    assert not (stored_run / "checkpoints").exists()
+    policy = load_policy(stored_run, checkpoint="stored")
+    assert policy.checkpoint == "latest" and policy.step == 200  # what the evaluation ran
+    meta = json.loads((stored_run / "eval" / "eval.json").read_text())
+    prov = meta["provenance"]
+    assert prov["machine"]["logical_cpus"] >= 1 and "command" in prov and "utc" in prov
+    assert prov["source"] is None or len(prov["source"]["commit"]) == 40
+
+
+def test_recheck_reproduces_a_stored_evaluation(stored_run, tmp_path, capsys):
+    assert main(["evaluate", str(stored_run), "--recheck", "--out", str(tmp_path / "re")]) == 0
+    assert "is reproduced" in capsys.readouterr().out
+    with open(tmp_path / "re" / "episodes.csv") as a, open(stored_run / "eval" / "episodes.csv") as b:
+        assert list(csv.DictReader(a)) == list(csv.DictReader(b))
+    # without --recheck a stored run (no checkpoints/) is evaluated from its stored actor
+    assert main(["evaluate", str(stored_run), "--terrains", "flat", "--steps", "10",
+                 "--out", str(tmp_path / "again")]) == 0  # fmt: skip
+
+
+def test_recheck_names_a_number_that_differs(stored_run, tmp_path, capsys):
+    copy = tmp_path / "copy"
+    shutil.copytree(stored_run, copy)
+    meta_path = copy / "eval" / "eval.json"
+    meta = json.loads(meta_path.read_text())
+    meta["summary"][1]["speed_mean"] += 0.01
+    meta_path.write_text(json.dumps(meta))
+    assert main(["evaluate", str(copy), "--recheck"]) == 1
+    out = capsys.readouterr().out
+    assert "1 number(s) differ" in out and "rough speed_mean: stored" in out
+
+
+@pytest.mark.parametrize("damage", ["policy", "eval"])
+def test_a_damaged_stored_file_is_one_line(stored_run, tmp_path, capsys, damage):
+    copy = tmp_path / "copy"
+    shutil.copytree(stored_run, copy)
+    name = {"policy": "policy.pt", "eval": "eval.json"}[damage]
+    target = copy / "eval" / name
+    target.write_bytes(target.read_bytes()[:50])
+    assert main(["evaluate", str(copy), "--recheck"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and name in err
