@@ -58,7 +58,10 @@ def test_a_stored_run_keeps_its_actor_and_provenance(stored_run):
 def test_recheck_reproduces_a_stored_evaluation(stored_run, tmp_path, capsys):
     assert main(["evaluate", str(stored_run), "--recheck", "--out", str(tmp_path / "re")]) == 0
     assert "is reproduced" in capsys.readouterr().out
-    with open(tmp_path / "re" / "episodes.csv") as a, open(stored_run / "eval" / "episodes.csv") as b:
+    with (
+        open(tmp_path / "re" / "episodes.csv") as a,
+        open(stored_run / "eval" / "episodes.csv") as b,
+    ):
         assert list(csv.DictReader(a)) == list(csv.DictReader(b))
     # without --recheck a stored run (no checkpoints/) is evaluated from its stored actor
     assert main(["evaluate", str(stored_run), "--terrains", "flat", "--steps", "10",

@@ -147,6 +147,75 @@ def test_sweep_bad_cluster_address_is_one_error_line(tmp_path, capsys):
     assert "Traceback" not in err and not ray.is_initialized()
 
 
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@pytest.fixture
+def running_ray_cluster(tmp_path):
+    """A Ray cluster started with ``ray start`` on this machine, as a user may have one,
+    stopped again afterwards (its own processes only: ``ray stop`` would stop them all)."""
+    import os
+    import signal
+    import time
+    from pathlib import Path
+
+    ray_cli = Path(sys.executable).with_name("ray")
+    if not ray_cli.is_file():
+        pytest.skip("no ray command beside this Python")
+    port = _free_port()
+    head = subprocess.Popen(
+        [str(ray_cli), "start", "--head", "--block", f"--port={port}", "--num-cpus=1",
+         "--include-dashboard=false", "--disable-usage-stats"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, start_new_session=True,
+    )  # fmt: skip
+    address = f"127.0.0.1:{port}"
+    try:
+        for _ in range(120):  # up to a minute for the head to answer
+            probe = subprocess.run(
+                [str(ray_cli), "status", f"--address={address}"], capture_output=True, timeout=30
+            )
+            if probe.returncode == 0:
+                break
+            time.sleep(0.5)
+        else:
+            pytest.fail("the test's Ray cluster did not start")
+        yield address
+    finally:
+        os.killpg(head.pid, signal.SIGTERM)
+        head.wait(timeout=60)
+
+
+def test_sweep_beside_a_running_cluster_starts_its_own_or_joins_it(tmp_path, running_ray_cluster):
+    import os
+
+    env = {
+        k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"
+    }  # found as `ray start` left it
+    config = tmp_path / "pendulum.toml"
+    config.write_text(
+        'env_id = "Pendulum-v1"\ntotal_steps = 40\nsteps_per_epoch = 20\nhidden_sizes = [8, 8]\n'
+        "batch_size = 8\nstart_steps = 20\nupdate_after = 20\neval_steps = 5\nprogress = false\n"
+    )
+    base = [sys.executable, "-m", "htssac.cli", "sweep", "--algos", "sac", "--seeds", "0",
+            "--config", str(config)]  # fmt: skip
+    own = subprocess.run([*base, "--out", str(tmp_path / "own"), "--num-cpus", "2"],
+                         capture_output=True, text=True, env=env, timeout=300)  # fmt: skip
+    assert own.returncode == 0, own.stderr
+    assert "started a local Ray of its own (2 CPUs" in own.stdout
+    joined = subprocess.run([*base, "--out", str(tmp_path / "joined"), "--address", "auto"],
+                            capture_output=True, text=True, env=env, timeout=300)  # fmt: skip
+    assert joined.returncode == 0, joined.stderr
+    assert "joined the cluster at 'auto' (1 CPUs)" in joined.stdout
+    for name in ("own", "joined"):
+        status = json.loads((tmp_path / name / "sac-flat-s0" / "status.json").read_text())
+        assert status["state"] == "finished"
+
+
 def _tiny_laikago(**over):
     """A Laikago run of two epochs of 60 steps, for the tests that evaluate."""
     pytest.importorskip("pybullet")

@@ -2,9 +2,11 @@
 
 Every run is one Ray remote task with its own CPU/GPU needs (``num_cpus``, ``num_gpus``),
 training into ``OUT/<algo>-<terrain>-s<seed>/`` – the run folders ``htssac compare``
-reads.  A local Ray is started by default (``ray.init(num_cpus=..., include_dashboard=
-False)``); ``address`` joins an existing cluster instead (``"auto"`` or
-``"ray://host:10001"``; the cluster's workers need ``htssac`` importable).
+reads.  By default the sweep starts a Ray of its own (``ray.init(address="local",
+num_cpus=...)``), even beside a Ray cluster that already runs on the machine (a plain
+``ray.init()`` would join that one and refuse ``num_cpus``); ``address`` joins an
+existing cluster instead (``"auto"``: the one running here, or ``"ray://host:10001"``;
+the cluster's workers need ``htssac`` importable).  The log says which it did.
 
 * A run that raises (or whose worker dies) is recorded as failed – ``status.json`` with
   ``state = "failed"`` and the error, plus ``error.txt`` with the traceback – and the
@@ -452,6 +454,7 @@ def run_sweep(
     t0 = time.time()
     if todo:
         ray, started_here = _start_ray(address, ship_code, num_cpus, cpus_per_run, gpus_per_run)
+        say(_ray_in_use(ray, address, started_here))
         try:
             task = ray.remote(execute_run).options(
                 num_cpus=cpus_per_run, num_gpus=gpus_per_run, max_retries=0
@@ -513,7 +516,7 @@ def _start_ray(
     cpus_per_run: float,
     gpus_per_run: float,
 ) -> tuple[Any, bool]:
-    """Ray, joined to ``address`` or started locally: ``(ray, started_here)``."""
+    """Ray, joined to ``address`` or a new local one of its own: ``(ray, started_here)``."""
     try:
         import ray
     except ModuleNotFoundError:
@@ -543,6 +546,7 @@ def _start_ray(
         os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (_package_path(), path) if p)
     os.environ.setdefault("OMP_NUM_THREADS", str(max(1, int(cpus_per_run))))
     ray.init(
+        address="local",  # our own, also where a cluster already runs on this machine
         num_cpus=num_cpus or os.cpu_count() or 1,
         num_gpus=None if gpus_per_run else 0,
         include_dashboard=False,
@@ -550,6 +554,18 @@ def _start_ray(
         logging_level="ERROR",
     )
     return ray, True
+
+
+def _ray_in_use(ray: Any, address: str | None, started_here: bool) -> str:
+    """One line for the log: which Ray the runs go to, and its CPUs."""
+    cpus = ray.cluster_resources().get("CPU", 0)
+    if not started_here:
+        return f"ray: the Ray this process had already started ({cpus:g} CPUs)"
+    if address:
+        return f"ray: joined the cluster at {address!r} ({cpus:g} CPUs)"
+    return (
+        f"ray: started a local Ray of its own ({cpus:g} CPUs; --address auto joins a running one)"
+    )
 
 
 _SUMMARY_COLUMNS = ("run", "algo", "tag", "terrain", "seed", "outcome", "state", "step",
