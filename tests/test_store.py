@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import json
+import shutil
 import sys
 
 import pytest
 from tiny_configs import pendulum_config
 
-from htssac.store import ResultsStore, is_store
+from htssac.store import ResultsStore, is_store, stored_files
 from htssac.training.run_folder import write_status
 
 _config = pendulum_config
@@ -255,10 +256,24 @@ def test_only_picks_the_runs_a_session_trains(tmp_path, monkeypatch, capsys):
     assert "'sac-flat-s9' match no run" in err and len(err.strip().splitlines()) == 1
 
 
+def test_a_damaged_or_dangling_reference_is_one_clear_error(tmp_path):
+    run = tmp_path / "runs" / "r"
+    run.mkdir(parents=True)
+    (run / "reference.json").write_text('{"source": "../../../nowhere/runs/x"}')
+    with pytest.raises(ValueError, match=r"reference.json: the run it refers to is missing"):
+        stored_files(run)
+    (run / "reference.json").write_text("{not json")
+    with pytest.raises(ValueError, match="reference.json: not a readable reference"):
+        stored_files(run)
+    (run / "reference.json").write_text('{"source": "."}')
+    with pytest.raises(ValueError, match="missing|loop"):
+        stored_files(run)
+
+
 def test_a_run_another_campaign_reuses_is_adopted_not_trained(tmp_path, monkeypatch):
-    """A run planned with ``reuse`` is copied from the other store once it is done there
-    (its run.json renamed, its settings checked), waits while it is not, and is never
-    trained here; a run with other settings cannot stand for it."""
+    """A run planned with ``reuse`` is referred to in the other store once it is done
+    there (a run.json of its own, its settings checked, no file copied), waits while it is
+    not, and is never trained here; a run with other settings cannot stand for it."""
     import dataclasses
 
     import htssac.report
@@ -286,7 +301,18 @@ def test_a_run_another_campaign_reuses_is_adopted_not_trained(tmp_path, monkeypa
     assert outcomes() == {"sac-flat-s0-h8": "adopted", "sac-flat-s1-h8": "waiting"}
     adopted = store.run_path("sac-flat-s0-h8")
     assert json.loads((adopted / "run.json").read_text())["name"] == "sac-flat-s0-h8"
-    assert (adopted / "eval" / "flat" / "trace_ep0.npz").is_file()
+    assert sorted(p.name for p in adopted.iterdir()) == ["reference.json", "run.json"]
+    assert stored_files(adopted).resolve() == source.run_path("sac-flat-s0").resolve()
+    assert (stored_files(adopted) / "eval" / "flat" / "trace_ep0.npz").is_file()
+    info, original = (
+        htssac.report.read_run(adopted),
+        htssac.report.read_run(source.run_path("sac-flat-s0")),
+    )
+    assert (info.name, info.tag) == ("sac-flat-s0-h8", "h8")  # its own name, the other's numbers
+    assert info.metrics == original.metrics and info.eval_rows == original.eval_rows
+    moved = tmp_path.with_name(tmp_path.name + "-moved")  # a clone elsewhere: still found
+    shutil.copytree(tmp_path, moved)
+    assert (stored_files(moved / "size" / "runs" / "sac-flat-s0-h8") / "metrics.csv").is_file()
     assert not (out / "sac-flat-s1-h8").exists()  # waiting is not training
     source.publish("sac-flat-s1", _fake_run(tmp_path / "work" / "s1", specs[1].config))
     assert outcomes() == {"sac-flat-s0-h8": "stored", "sac-flat-s1-h8": "adopted"}

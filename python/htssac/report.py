@@ -207,13 +207,18 @@ def _whole(value: Any, what: str, path: Path) -> int | None:
 
 
 def read_run(path: str | os.PathLike[str]) -> RunInfo:
-    """Read one run folder (config.json, status.json, metrics.csv, eval/summary.csv)."""
-    path = Path(path)
-    if not path.is_dir():
-        raise FileNotFoundError(f"run folder not found: {path}")
+    """Read one run folder (config.json, status.json, metrics.csv, eval/summary.csv); a
+    stored run that refers to another store's keeps its own name and ``run.json`` and
+    the files of the run it refers to (:func:`htssac.store.stored_files`)."""
+    from .store import stored_files
+
+    named = Path(path)
+    if not named.is_dir():
+        raise FileNotFoundError(f"run folder not found: {named}")
+    spec = _read_json(named / RUN_SPEC_FILE)
+    path = stored_files(named)
     config = _read_json(path / CONFIG_FILE)
     status = _read_json(path / STATUS_FILE)
-    spec = _read_json(path / RUN_SPEC_FILE)
     if not config and not (path / METRICS_FILE).is_file():
         raise ValueError(f"{path} is not a run folder (no config.json or metrics.csv)")
     config_file, status_file = path / CONFIG_FILE, path / STATUS_FILE
@@ -222,7 +227,7 @@ def read_run(path: str | os.PathLike[str]) -> RunInfo:
         total, total_file = config.get("total_steps"), config_file
     return RunInfo(
         path=path,
-        name=path.name,
+        name=named.name,
         algo=str(config.get("algo", "unknown")),
         seed=_whole(config.get("seed"), "seed", config_file),
         terrain=str(config.get("terrain", "flat")),

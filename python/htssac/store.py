@@ -7,6 +7,8 @@ checkpoints) with it.  A store keeps what outlives it::
                         confirm.json, eval/*.csv|json|md, eval/<terrain>/trace_ep0.npz,
                         status.json
                         (RESULT_FILES)
+    STORE/runs/<run>/   or, for a run reused from another campaign's store: run.json (this
+                        campaign's name for it) and reference.json (where its files are)
     STORE/report/       htssac compare's report, rebuilt from STORE/runs/
 
 The rule, one place:
@@ -18,6 +20,10 @@ The rule, one place:
 * a done run must have been trained with the campaign's settings, and evaluated with its
   evaluation (terrains, steps, episodes, checkpoint); one that differs is an error that
   names the settings (a store never mixes two budgets under one name).
+
+A reused run is kept once: where another store holds it done, this store refers to it
+(:data:`REFERENCE_FILE`, a path relative to the referring folder, so that it holds in any
+clone) and every reader follows the reference (:func:`stored_files`).
 
 Runs are published whole: the files are copied into a hidden folder beside the run, the
 status last, and the folder is then renamed into place, so a kill leaves the old run or
@@ -47,6 +53,8 @@ from .training.run_folder import (
 
 RUNS_DIR = "runs"
 REPORT_DIR = "report"
+REFERENCE_FILE = "reference.json"
+"""In a stored run that another store holds: ``{"source": <its folder, relative to this one>}``."""
 
 MACHINE_SETTINGS = ("progress", "device", "torch_threads", "layout")
 """Config fields that may differ between the machines that finish one campaign (the
@@ -55,8 +63,32 @@ layout is compared by its content, not its path)."""
 _EVAL_SUMMARY = Path(EVAL_DIR) / "summary.csv"
 
 
+def stored_files(run: str | os.PathLike[str]) -> Path:
+    """The folder that holds the files of the stored run ``run``: itself, or the run its
+    :data:`REFERENCE_FILE` refers to (followed to the end).  A reference that is damaged,
+    loops or points at nothing is a ValueError naming it."""
+    run, seen = Path(run), set()
+    while (run / REFERENCE_FILE).is_file():
+        ref = run / REFERENCE_FILE
+        if run.resolve() in seen:
+            raise ValueError(f"{ref}: the references loop")
+        seen.add(run.resolve())
+        try:
+            source = json.loads(ref.read_text())["source"]
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise ValueError(f"{ref}: not a readable reference ({exc})") from None
+        if not isinstance(source, str):
+            raise ValueError(f"{ref}: source must be a path, got {source!r}")
+        target = Path(os.path.normpath(run / source))
+        if not (target / CONFIG_FILE).is_file():
+            raise ValueError(f"{ref}: the run it refers to is missing ({target})")
+        run = target
+    return run
+
+
 def _is_done(run: Path, evaluated: bool) -> bool:
     """The store's rule for a done run: finished, and evaluated where the campaign evaluates."""
+    run = stored_files(run)
     return read_state(run) == "finished" and (not evaluated or (run / _EVAL_SUMMARY).is_file())
 
 
@@ -134,13 +166,13 @@ class ResultsStore:
         evaluate: Mapping[str, Any] | None = None,
         run_spec: Mapping[str, Any] | None = None,
     ) -> Path:
-        """Store ``source``, a done run of another store, as ``name`` here, so that two
-        campaigns that ask for the same run train it once.
+        """Refer to ``source``, a done run of another store, as ``name`` here, so that two
+        campaigns that ask for the same run train and keep it once.
 
         It must have been trained with ``config`` and evaluated with ``evaluate`` (the
         rule of :meth:`check_matches`); otherwise nothing is copied and the error names the
-        settings.  ``run_spec`` replaces its ``run.json`` (this campaign's name and tag)."""
-        src = Path(source)
+        settings.  ``run_spec`` is this store's ``run.json`` for it (its name and tag)."""
+        src = stored_files(source)
         if not _is_done(src, bool(evaluate)):
             raise ValueError(f"only a done run can be adopted; {src} is not done")
         differ = settings_differ(src, config, evaluate)
@@ -149,19 +181,26 @@ class ResultsStore:
                 f"run {src} was trained with other settings ({', '.join(differ)}) than "
                 f"{name} asks; it cannot stand for it"
             )
-        return self._install(name, src, run_spec)
+        return self._install(name, src, run_spec, refer=True)
 
-    def _install(self, name: str, src: Path, run_spec: Mapping[str, Any] | None = None) -> Path:
-        """Copy ``src``'s result files in as ``name``, whole or not at all."""
+    def _install(
+        self, name: str, src: Path, run_spec: Mapping[str, Any] | None = None, refer: bool = False
+    ) -> Path:
+        """Copy ``src``'s result files in as ``name`` (``refer``: a reference to them),
+        whole or not at all."""
         dest = self.run_path(name)
         self.runs_dir.mkdir(parents=True, exist_ok=True)
         tmp, old = self.runs_dir / f".{name}.publishing", self.runs_dir / f".{name}.replaced"
         for leftover in (tmp, old):
             shutil.rmtree(leftover, ignore_errors=True)
         tmp.mkdir()
-        for rel in result_files(src):  # status.json comes last
-            (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(src / rel, tmp / rel)
+        if refer:
+            source = os.path.relpath(src.resolve(), dest.parent.resolve() / name)
+            atomic_write_json(tmp / REFERENCE_FILE, {"source": source})
+        else:
+            for rel in result_files(src):  # status.json comes last
+                (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
+                shutil.copy2(src / rel, tmp / rel)
         if run_spec is not None:
             atomic_write_json(tmp / RUN_SPEC_FILE, dict(run_spec))
         if dest.exists():
@@ -188,7 +227,7 @@ def settings_differ(
     TrainConfig; machine settings aside, the layout by content) and, when ``evaluate`` is
     given (keyword arguments of :func:`htssac.evaluation.evaluation_settings`), from that
     evaluation.  Empty: the run is the one asked for."""
-    path = Path(run_dir)
+    path = stored_files(run_dir)
     try:
         stored = json.loads((path / CONFIG_FILE).read_text())
     except (OSError, ValueError) as exc:
@@ -229,7 +268,7 @@ def _keys_differ(stored: Mapping[str, Any], wanted: Mapping[str, Any]) -> list[s
 def evaluation_differs(run_dir: str | os.PathLike[str], evaluate: Mapping[str, Any]) -> list[str]:
     """The evaluation settings in which the run's ``eval/eval.json`` differs from
     ``evaluate`` (a file from before the checkpoint was recorded evaluated the latest one)."""
-    eval_file = Path(run_dir) / EVAL_DIR / EVAL_FILE
+    eval_file = stored_files(run_dir) / EVAL_DIR / EVAL_FILE
     try:
         done = json.loads(eval_file.read_text())
     except (OSError, ValueError):
