@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -206,6 +207,78 @@ def test_the_sweep_command_takes_a_campaign_a_run_at_a_time(tmp_path, capsys):
     assert json.loads((store / "report" / "report.json").read_text())["baseline"] == "SAC h16"
 
 
+def test_a_campaign_killed_at_any_point_loses_and_repeats_no_run(tmp_path):
+    """``htssac sweep --campaign`` killed (SIGKILL, Ray and all) again and again, then let
+    finish: every run is stored once, whole, with each epoch once, and a run stored before
+    a kill is never trained again."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    pytest.importorskip("ray")
+    text = TWO_GROUPS.replace('seeds = "0-1"', 'seeds = "0-2"').replace("{ a = 1 }", "{ g = 9.0 }")
+    text = text.replace(", env_options = { b = 2 }", "")
+    text = text.replace('eval_terrains = "flat"\neval_episodes = 2\neval_steps = 10\n', "")
+    store = _campaign(tmp_path, text)
+    runs = store / "runs"
+    args = [sys.executable, "-m", "htssac.cli", "sweep", "--campaign", str(store),
+            "--out", str(tmp_path / "work"), "--num-cpus", "1"]  # fmt: skip
+
+    def stored() -> dict[str, str]:
+        return {
+            p.name: (p / "metrics.csv").read_text()
+            for p in sorted(runs.glob("*"))
+            if (p / "status.json").is_file() and not p.name.startswith(".")
+        }
+
+    seen: dict[str, str] = {}
+    for delay in (3.0, 5.0, 7.0, 9.0, 11.0):
+        proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                start_new_session=True)  # fmt: skip
+        time.sleep(delay)
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        now = stored()
+        assert all(now[name] == text for name, text in seen.items())  # kept, not retrained
+        seen = now
+    final = subprocess.run(args, capture_output=True, text=True, timeout=600)
+    assert final.returncode == 0, final.stderr
+    now = stored()
+    assert sorted(now) == ["sac-flat-s0", "sac-flat-s0-h16", "sac-flat-s1", "sac-flat-s2"]
+    assert all(now[name] == text for name, text in seen.items())
+    for name, metrics in now.items():
+        epochs = [line.split(",")[0] for line in metrics.splitlines()[1:]]
+        assert epochs == [str(i) for i in range(1, len(epochs) + 1)] and epochs, name
+        status = json.loads((runs / name / "status.json").read_text())
+        assert status["state"] == "finished" and status["step"] == status["total_steps"]
+    assert not list(runs.glob(".*"))  # no half-published copy left behind
+
+
+_DAMAGEABLE = [
+    "config.json", "metrics.csv", "status.json", "machines.json", "layout.json", "run.json",
+    "eval/eval.json", "eval/summary.csv", "eval/flat/trace_ep0.npz",
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("name", _DAMAGEABLE)
+def test_a_truncated_stored_file_is_one_line_naming_it(tmp_path, capsys, name):
+    from htssac import cli
+
+    store = tmp_path / "store"
+    for run in ("sac-flat-s0", "sac-flat-s1"):
+        src = ROOT / "docs" / "experiments" / "methods-average" / "runs" / run
+        shutil.copytree(src, store / "runs" / run)
+    target = store / "runs" / "sac-flat-s0" / name
+    data = target.read_bytes()
+    target.write_bytes(data[: len(data) // 2])
+    assert cli.main(["compare", str(store), "--out", str(tmp_path / "report")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and str(target) in err, err
+
+
 @pytest.mark.parametrize(
     "name, runs",
     [
@@ -227,6 +300,7 @@ def test_the_sweep_command_takes_a_campaign_a_run_at_a_time(tmp_path, capsys):
         ("action-filter", 2),
         ("policy-average", 5),
         ("methods-average", 22),
+        ("terrain-curriculum", 4),
     ],
 )
 def test_the_shipped_campaigns_load(name, runs):
@@ -243,7 +317,11 @@ def test_the_shipped_campaigns_load(name, runs):
     assert campaign.evaluate is not None
     assert campaign.evaluate["checkpoint"] == ("confirmed" if confirms else "best")
     assert all(spec.config.keep_epochs == confirms for spec in campaign.specs)
-    assert all(spec.config.keep_best and spec.config.eval_episodes == 5 for spec in campaign.specs)
+    # per-epoch evaluation runs, which rank the epochs: on a curriculum each terrain once
+    per_epoch = 4 if name == "terrain-curriculum" else 5
+    assert all(
+        spec.config.keep_best and spec.config.eval_episodes == per_epoch for spec in campaign.specs
+    )
     stored = campaign.store / "runs"
     planned = {spec.name for spec in campaign.specs}
     assert not stored.is_dir() or {p.name for p in stored.iterdir()} <= planned

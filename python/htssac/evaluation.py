@@ -33,6 +33,7 @@ import json
 import math
 import os
 import time
+import zipfile
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -253,7 +254,7 @@ class Trace:
         try:
             with np.load(path, allow_pickle=False) as npz:
                 arrays = {name: npz[name] for name in npz.files}
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:  # cut short, damaged
             raise ValueError(f"{path} is not a readable trace ({exc})") from None
         missing = [name for name in (*_TRACE_PER_STEP, *_TRACE_SCALARS) if name not in arrays]
         if missing:

@@ -46,13 +46,25 @@ from .training.run_folder import (
 
 
 def read_csv(path: str | os.PathLike[str]) -> list[dict[str, str]]:
-    """Rows of a CSV file as dicts of strings (empty list for a missing/empty file)."""
+    """Rows of a CSV file as dicts of strings (empty list for a missing/empty file); a
+    row with fewer or more fields than the header (a file cut short) is a ValueError
+    naming the file and line."""
     path = Path(path)
     if not path.is_file():
         return []
     try:
         with path.open(newline="") as fh:
-            return list(csv.DictReader(fh))
+            reader = csv.DictReader(fh)
+            rows = list(reader)
+            for line, row in enumerate(rows, 2):
+                if None in row or None in row.values():  # DictReader's marks of a bad row
+                    fields = sum(v is not None for k, v in row.items() if k is not None)
+                    fields += len(row.get(None) or ())
+                    raise ValueError(
+                        f"{path}: line {line} has {fields} fields where the header has "
+                        f"{len(reader.fieldnames or ())} (the file is cut short or damaged)"
+                    )
+            return rows
     except (csv.Error, UnicodeDecodeError) as exc:
         raise ValueError(f"{path} is not a readable CSV file ({exc})") from None
     except OSError as exc:

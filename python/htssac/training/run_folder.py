@@ -147,12 +147,23 @@ def write_status(run_dir: Path, state: str, step: int, total_steps: int, **extra
 
 
 def read_status(run_dir: Path) -> dict[str, Any]:
-    """The run's status, ``{}`` when it is missing or unreadable."""
+    """The run's status, ``{}`` when there is none; a damaged one (written atomically, so
+    never half written by this code) is a ValueError naming it."""
+    return _read_json_file(Path(run_dir) / STATUS_FILE, {})
+
+
+def _read_json_file(path: Path, missing: Any) -> Any:
+    """A small JSON file of a run, ``missing`` when it is absent; unreadable or not of
+    ``missing``'s type: a ValueError naming it."""
     try:
-        status = json.loads((Path(run_dir) / STATUS_FILE).read_text())
-    except (OSError, ValueError):
-        return {}
-    return status if isinstance(status, dict) else {}
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        return missing
+    except (OSError, ValueError) as exc:  # ValueError: JSON or UTF-8 decoding
+        raise ValueError(f"{path} is damaged (not readable JSON: {exc})") from None
+    if not isinstance(data, type(missing)):
+        raise ValueError(f"{path} is damaged (a JSON {type(missing).__name__} expected)")
+    return data
 
 
 def read_state(run_dir: Path) -> str | None:
@@ -171,12 +182,10 @@ def last_step(run_dir: Path) -> int:
 
 # ----- machines -------------------------------------------------------------------------------
 def read_machines(run_dir: Path) -> list[dict[str, Any]]:
-    """The run's training sessions (``machines.json``), ``[]`` when there is none."""
-    try:
-        machines = json.loads((Path(run_dir) / MACHINES_FILE).read_text())
-    except (OSError, ValueError):
-        return []
-    return [m for m in machines if isinstance(m, dict)] if isinstance(machines, list) else []
+    """The run's training sessions (``machines.json``), ``[]`` when there is none (a
+    damaged file: a ValueError naming it)."""
+    machines = _read_json_file(Path(run_dir) / MACHINES_FILE, [])
+    return [m for m in machines if isinstance(m, dict)]
 
 
 def record_machine(run_dir: Path, step: int, machine: Mapping[str, Any], resume: bool) -> None:
