@@ -13,7 +13,7 @@ Methods:
 * ``sac-sb3-settings``: htssac's SAC with Stable-Baselines3's defaults (100 learning-start
   steps, one update per step, initial alpha 1.0, tau 0.005, target entropy -12);
 * ``sb3-sac``: Stable-Baselines3's SAC with its defaults except gamma, which is the
-  config's (its 0.99 default learns to lunge and fall, DESIGN.md).
+  config's (its 0.99 default learns to lunge and fall, docs/design.md).
 
 Both sides' wall time runs from the start of training and includes their evaluations
 so far (not the one at the step it is logged with).  Each run's curve, status and final

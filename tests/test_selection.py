@@ -76,7 +76,7 @@ def fake_select(X, r, names=None, episode=None, max_delay=10, thresholds=None, *
 
 
 def reference_rule(names, relevance, change_rate, delay_mi, redundancy, reference, th, tiers=None):
-    """DESIGN.md's decision rule written out in plain Python: the tests' oracle (the
+    """docs/design.md's decision rule written out in plain Python: the tests' oracle (the
     package calls knnmi's one rule in Rust).  Returns per-channel lists like
     ``_knnmi.decide``.  Non-finite entries compare as numbers (NaN meets nothing); the
     redundancy visit goes by decreasing relevance, NaN last, ties in column order."""

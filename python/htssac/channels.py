@@ -1,4 +1,4 @@
-"""The 37 named observation channels of the Laikago environment (DESIGN.md).
+"""The 37 named observation channels of the Laikago environment (docs/design.md).
 
 Order matters: it is the column order of the raw observation, of the replay ``.npz``
 ``obs`` array and of every layout and selection that names channels.

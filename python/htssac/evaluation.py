@@ -4,7 +4,7 @@ Per terrain and episode a forward run of the deterministic policy for ``steps`` 
 steps records the robot's state every step.  The metrics:
 
 * ``speed`` (m/s) = forward distance / the *full* run's duration (``steps × dt``), also when
-  the robot fell earlier: a lunge-and-fall policy is not fast (DESIGN.md);
+  the robot fell earlier: a lunge-and-fall policy is not fast (docs/design.md);
 * ``fell``, ``steps_survived`` beside it (``fall_rate`` over episodes);
 * ``yaw_mse`` (rad²): mean of (yaw − yaw at reset)² over the survived steps, likewise
   ``roll_mse`` and ``pitch_mse`` around 0;
@@ -68,7 +68,7 @@ EVAL_CHECKPOINT = "latest"
 """The checkpoint evaluated unless told otherwise (:data:`htssac.choices.CHECKPOINT_CHOICES`)."""
 
 WALK_SPEED = 0.4
-"""m/s over the full run that a fall-free run must reach to count as walking (DESIGN.md)."""
+"""m/s over the full run that a fall-free run must reach to count as walking (docs/design.md)."""
 
 
 MAX_WALKING_FALL_RATE = 0.2
@@ -84,7 +84,7 @@ def method_walks(mean_speed: float, mean_fall_rate: float) -> bool:
 
 
 def walks(speed: float, fell: bool, steps_survived: int, steps: int = EVAL_STEPS) -> bool:
-    """The walking criterion of time-to-walk (DESIGN.md): a run of ``steps`` control steps
+    """The walking criterion of time-to-walk (docs/design.md): a run of ``steps`` control steps
     that survived all of them without a fall at ``speed`` >= :data:`WALK_SPEED` m/s, the
     speed measured as distance over the full run's duration."""
     return (not fell) and int(steps_survived) >= int(steps) and float(speed) >= WALK_SPEED

@@ -629,7 +629,7 @@ def _float_table(a: Any, ndim: int, what: str) -> np.ndarray:
 
 
 def decide(tables: SelectionTables, thresholds: Mapping[str, float]) -> Decision:
-    """DESIGN.md's rule on the four tables, computed by knnmi (Rust): the one rule that
+    """docs/design.md's rule on the four tables, computed by knnmi (Rust): the one rule that
     :func:`select`, :meth:`Selection.with_thresholds` and the threshold grids use.
 
     * (a) relevant: relevance ≥ θ_a; (b) related: ΔI > θ_b (the reference is related);
@@ -716,7 +716,7 @@ class ReplayData:
 
 def load_replay(path: str | os.PathLike[str], max_samples: int | None = None) -> ReplayData:
     """Read ``obs``, ``rew``, ``episode`` and ``channel_names`` from a replay ``.npz``
-    (DESIGN.md format), without pickles.
+    (docs/design.md format), without pickles.
 
     Without ``episode`` the ids come from ``terminated``/``truncated`` (or ``done``);
     without ``channel_names`` the channels are ``x0, x1, …``.  ``max_samples`` keeps the

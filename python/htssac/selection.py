@@ -1,6 +1,6 @@
 """Selection glue: replay buffer → knnmi's four conditions → report, grid table, layout.
 
-:func:`run_selection` loads a replay ``.npz`` (DESIGN.md format), runs
+:func:`run_selection` loads a replay ``.npz`` (docs/design.md format), runs
 :func:`htssac.knnmi.select` on the raw channels and the reward, and writes into one folder:
 
 * ``selection.json`` – the full selection (knnmi's JSON; also a layout file),
@@ -15,7 +15,7 @@
 * ``summary.md`` – a short human-readable summary embedding the plots.
 
 The grid does not re-estimate mutual information: the four tables are computed once and
-the thresholds are re-applied by :func:`decide` (the rule of DESIGN.md, in Rust).  The
+the thresholds are re-applied by :func:`decide` (the rule of docs/design.md, in Rust).  The
 replay reader, the tables, the rule and the threshold names are knnmi's
 (:mod:`htssac.knnmi`); they are importable from here too.
 """

@@ -1,4 +1,4 @@
-//! The four decision conditions of HTS-SAC's feature selection (DESIGN.md):
+//! The four decision conditions of HTS-SAC's feature selection (docs/design.md):
 //! (a) relevance I(X_i; R), (b) change rate ΔI_j = I({X_r, X_j}; R) − I(X_r; R),
 //! (c) time-delay MI D_i(d) = I(X_{i,t−d}; R_t) within episodes, (d) redundancy I(X_i; X_j).
 

@@ -1,7 +1,7 @@
 //! Kraskov–Stögbauer–Grassberger estimators of mutual information (algorithms 1 and 2)
 //! and the Frenzel–Pompe conditional mutual information, in nats.
 //!
-//! Definitions (DESIGN.md): max-norm in every space, self excluded.
+//! Definitions (docs/design.md): max-norm in every space, self excluded.
 //! * Algorithm 1: ε_i = distance to the k-th joint neighbour; n_x(i) counts j ≠ i with
 //!   |x_j − x_i| < ε_i; I = ψ(k) + ψ(N) − ⟨ψ(n_x + 1) + ψ(n_y + 1)⟩.
 //! * Algorithm 2: ε_x(i), ε_y(i) = largest marginal distances among the k joint

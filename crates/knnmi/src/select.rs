@@ -1,5 +1,5 @@
 //! `select`: the four conditions and their thresholds turned into a per-channel decision
-//! and history length (DESIGN.md "The four decision conditions").
+//! and history length (docs/design.md "The four decision conditions").
 //!
 //! [`decide`] is the rule, the one place it is written: [`select`],
 //! [`Selection::with_thresholds`] and the Python package all call it. Per channel i
@@ -489,7 +489,7 @@ pub struct Decisions {
     pub redundant_with: Vec<Option<usize>>,
 }
 
-/// The decision rule of DESIGN.md on `tables` under `thresholds` and optional `tiers`
+/// The decision rule of docs/design.md on `tables` under `thresholds` and optional `tiers`
 /// (see the module documentation); every caller of the rule goes through here.
 ///
 /// Non-finite entries compare as IEEE numbers: NaN meets no threshold and is not

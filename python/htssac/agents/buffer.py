@@ -4,7 +4,7 @@ It stores *raw* observations, one row per transition, together with the episode 
 the step within the episode.  History vectors for any :class:`~htssac.layout.HistoryLayout`
 are gathered at sample time, so the same buffer serves SAC (layout width 37), TD-SAC
 (370) and HTS-SAC (the selected width), and its saved form is the replay ``.npz`` of
-DESIGN.md that knnmi reads directly.
+docs/design.md that knnmi reads directly.
 
 History rule (identical to what ``HistoryWrapper`` gives online): the entry of channel
 ``c`` at delay ``d`` for the transition at time ``t`` comes from ``obs[t - min(d, s_t)]``

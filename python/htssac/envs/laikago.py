@@ -1,6 +1,6 @@
 """``htssac/Laikago-v0``: a gymnasium Laikago (or A1) in PyBullet on four terrains.
 
-Conventions (DESIGN.md "Laikago environment"):
+Conventions (docs/design.md "Laikago environment"):
 
 * Observation: Box(37,) float32 in :data:`htssac.channels.CHANNEL_NAMES` order — base
   position relative to the episode's start (x, y, z), IMU roll/pitch/yaw and their body

@@ -1,6 +1,6 @@
 """Robot constants and the PD motor model with actuator latency.
 
-Joint angles are exposed in the *SDK* (motor) convention of DESIGN.md; the URDF angle of
+Joint angles are exposed in the *SDK* (motor) convention of docs/design.md; the URDF angle of
 a joint is ``(sdk + offset) * direction``.  The PD law runs in URDF coordinates (it is
 linear, so this is the same torque up to the sign ``direction``) so that a physics step
 needs no conversion at all.
@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 PHYSICS_DT: float = 0.001
-"""Physics time step in seconds (DESIGN.md: 1 ms)."""
+"""Physics time step in seconds (docs/design.md: 1 ms)."""
 
 
 @dataclass(frozen=True)
