@@ -111,9 +111,16 @@ def test_sb3_sac_trains_a_few_hundred_steps() -> None:
     )
     # A silent in-memory logger: SB3's default one would create a /tmp/SB3-* folder.
     model.set_logger(Logger(folder=None, output_formats=[]))
+    before = [p.detach().clone() for p in model.actor.parameters()]
     model.learn(total_timesteps=250)
+    # SB3 stepped our env 250 times, kept every transition, and trained on them
+    assert model.num_timesteps == 250 and model.replay_buffer.size() == 250
+    stored = model.replay_buffer.observations[:250, 0]
+    assert stored.shape == (250, 37) and np.isfinite(stored).all()
+    assert np.abs(np.diff(stored[:, 9:21], axis=0)).max() > 0  # joints moved
+    assert any(not torch.equal(a, b) for a, b in zip(before, model.actor.parameters()))
     action, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
-    assert action.shape == (12,)
+    assert env.action_space.contains(action.astype(np.float32))
     env.close()
 
 

@@ -284,21 +284,33 @@ def test_constant_feature_is_zero_at_large_n() -> None:
 
 
 def test_gil_is_released_for_threads() -> None:
-    """Two Python threads estimating at once both finish with the same value as alone."""
+    """While one thread estimates, another runs Python all along (with the GIL held it
+    would stall for the whole call), and the estimate equals the one made alone."""
     import threading
+    import time
 
-    x, y = gaussian_pair(20_000, 0.5, 13)
+    rng = np.random.default_rng(13)
+    x = rng.normal(size=(100_000, 3))
+    y = x[:, 0] + rng.normal(size=100_000)
     alone = knnmi.mutual_info(x, y, threads=1)
-    out: list[float] = []
-    ts = [
-        threading.Thread(target=lambda: out.append(knnmi.mutual_info(x, y, threads=1)))
-        for _ in range(2)
-    ]
-    for t in ts:
-        t.start()
-    for t in ts:
-        t.join()
-    assert out == [alone, alone]
+    done, calls, out = threading.Event(), [], []
+
+    def estimate() -> None:
+        t0 = time.perf_counter()
+        out.append(knnmi.mutual_info(x, y, threads=1))
+        calls.append(time.perf_counter() - t0)
+        done.set()
+
+    worker = threading.Thread(target=estimate)
+    longest_stall, last = 0.0, time.perf_counter()
+    worker.start()
+    while not done.is_set():  # the Python thread's heartbeat
+        now = time.perf_counter()
+        longest_stall, last = max(longest_stall, now - last), now
+    worker.join()
+    assert out == [alone]
+    # the call takes ~0.5 s; a held GIL would stall this loop for about all of it
+    assert longest_stall < 0.5 * calls[0], (longest_stall, calls[0])
 
 
 def test_with_thresholds_matches_a_fresh_selection() -> None:
