@@ -55,6 +55,25 @@ def test_speed_over_full_duration_after_a_fall():
     assert m["return"] == pytest.approx(1.0)
 
 
+def test_falls_say_where_and_how_and_body_contacts_count_steps():
+    xs = np.linspace(0, 2.0, 101)
+    pitched = _trace(xs, np.zeros(101), np.zeros(101), steps=1000, fell=True)
+    pitched.rpy[-1, 1] = -0.9  # nose down past the tilt limit at the end
+    sunk = _trace(xs / 2, np.zeros(101), np.zeros(101), steps=1000, fell=True)
+    walked = _trace(np.linspace(0, 5.0, 1001), np.zeros(1001), np.zeros(1001), 1000, False)
+    walked.body_contact = np.r_[np.nan, np.zeros(800), np.ones(200)]  # a knee down 20 %
+    rows = [t.metrics() for t in (pitched, sunk, walked)]
+    assert [r["fall_cause"] for r in rows] == ["pitch", "height", ""]
+    assert rows[0]["fall_x"] == pytest.approx(2.0) and np.isnan(rows[2]["fall_x"])
+    assert rows[2]["body_contact_share"] == pytest.approx(0.2)
+    assert np.isnan(rows[0]["body_contact_share"])  # not recorded
+    summary = summarize("stairs", rows)
+    assert summary["fall_x_mean"] == pytest.approx(1.5)
+    assert summary["fall_causes"] in ("pitch 1, height 1", "height 1, pitch 1")
+    assert np.isnan(summarize("flat", rows[2:])["fall_x_mean"])
+    assert summarize("flat", rows[2:])["fall_causes"] == ""
+
+
 def test_yaw_and_y_metrics():
     n = 11
     yaws = np.r_[0.2, np.full(n - 1, 0.3)]  # 0.1 rad off the initial heading

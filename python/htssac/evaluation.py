@@ -15,6 +15,9 @@ steps records the robot's state every step.  The metrics:
 * ``energy`` (J): Σ of the environment's per-step mechanical energy Σ|τ·ω|·dt, ``power``
   (W) over the survived time, ``return`` (Σ reward); per terrain also ``energy_per_m``
   (J/m, the cost of transport: all runs' energy over all runs' forward distance);
+* ``fall_x`` and ``fall_cause`` (per run; per terrain ``fall_x_mean`` and ``fall_causes``):
+  the forward distance at a fall, and which part of the fall rule ended the run (roll or
+  pitch past the tilt limit, or the base too low);
 * ``body_contact_share``: the share of the survived steps in which anything but a foot
   (the body, a hip, a knee) touched the ground (NaN for an environment that does not
   report ``info["body_contact"]``).
@@ -34,6 +37,7 @@ import math
 import os
 import time
 import zipfile
+from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -215,7 +219,22 @@ class Trace:
             "power": energy / (s * self.dt),
             "return": float(self.reward.sum()),
             "body_contact_share": self.body_contact_share(),
+            "fall_x": distance if self.fell else math.nan,
+            "fall_cause": self.fall_cause(),
         }
+
+    def fall_cause(self) -> str:
+        """How the run fell, by the environment's fall rule at its last step: ``"roll"`` or
+        ``"pitch"`` (tilted past the limit) or ``"height"`` (the base sank too low); ``""``
+        when it did not fall."""
+        if not self.fell:
+            return ""
+        from htssac.envs.laikago import MAX_TILT
+
+        roll, pitch = np.abs(self.rpy[-1, :2])
+        if max(roll, pitch) > MAX_TILT:
+            return "roll" if roll >= pitch else "pitch"
+        return "height"
 
     def body_contact_share(self) -> float:
         """Share of the run's steps in which anything but a foot touched the ground (NaN
@@ -505,6 +524,8 @@ SUMMARY_COLUMNS = [
     "energy_per_m",
     "return_mean",
     "body_contact_share",
+    "fall_x_mean",
+    "fall_causes",
 ]
 EPISODE_COLUMNS = [
     "terrain",
@@ -527,6 +548,8 @@ EPISODE_COLUMNS = [
     "power",
     "return",
     "body_contact_share",
+    "fall_x",
+    "fall_cause",
 ]
 
 
@@ -566,6 +589,18 @@ def summarize(terrain: str, rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]
         "body_contact_share": mean("body_contact_share")
         if all("body_contact_share" in r for r in rows)
         else math.nan,
+        **_falls(rows),
+    }
+
+
+def _falls(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Where along the course (mean forward distance at the fall) and how (``"pitch 6,
+    height 2"``) a terrain's runs fell; NaN and ``""`` without falls."""
+    fell = [r for r in rows if bool(r["fell"]) and r.get("fall_cause")]
+    causes = Counter(str(r["fall_cause"]) for r in fell)
+    return {
+        "fall_x_mean": float(np.mean([float(r["fall_x"]) for r in fell])) if fell else math.nan,
+        "fall_causes": ", ".join(f"{c} {n}" for c, n in causes.most_common()),
     }
 
 
@@ -862,6 +897,8 @@ def summary_differences(
     """The summary numbers (per terrain) that differ to :data:`RECHECK_DIGITS` digits."""
 
     def same(a: Any, b: Any) -> bool:
+        if isinstance(a, str) or isinstance(b, str):  # e.g. fall_causes
+            return str(a) == str(b)
         a, b = (math.nan if v is None else float(v) for v in (a, b))  # JSON keeps NaN as null
         if math.isnan(a) or math.isnan(b):
             return math.isnan(a) and math.isnan(b)
