@@ -90,3 +90,19 @@ def test_a_damaged_stored_file_is_one_line(stored_run, tmp_path, capsys, damage)
     assert main(["evaluate", str(copy), "--recheck"]) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and name in err
+
+
+def test_render_animates_a_stored_run_across_terrains(stored_run, tmp_path, capsys):
+    import imageio.v2 as imageio
+
+    out = tmp_path / "crossing.gif"
+    args = ["render", str(stored_run), "--terrains", "flat,stairs", "--steps", "20"]
+    assert main([*args, "--every", "5", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "render flat:" in printed and "render stairs:" in printed
+    frames = imageio.mimread(out)
+    assert len(frames) == 2 * (20 // 5 + 1)  # each terrain from its start, every 5th step
+    assert frames[0].shape[:2] == (240, 320)
+    assert frames[0][:16].mean() < frames[0][16:].mean()  # the caption's dark band
+    assert main([*args, "--out", str(tmp_path / "crossing.png")]) == 2
+    assert ".gif or .mp4" in capsys.readouterr().err

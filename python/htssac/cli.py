@@ -15,6 +15,7 @@ COMMANDS: dict[str, str] = {
     "select": "select",
     "confirm": "confirm",
     "evaluate": "evaluate",
+    "render": "render",
     "compare": "compare",
     "sweep": "sweep",
 }
