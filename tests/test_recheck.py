@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import shutil
+from pathlib import Path
 
 import pytest
 
@@ -106,3 +107,29 @@ def test_render_animates_a_stored_run_across_terrains(stored_run, tmp_path, caps
     assert frames[0][:16].mean() < frames[0][16:].mean()  # the caption's dark band
     assert main([*args, "--out", str(tmp_path / "crossing.png")]) == 2
     assert ".gif or .mp4" in capsys.readouterr().err
+
+
+ROOT = Path(__file__).resolve().parents[1]
+COMMITTED = ROOT / "docs" / "experiments" / "terrain-curriculum" / "runs" / "sac-curriculum-s0"
+
+
+def test_a_committed_run_reevaluates_to_its_stored_numbers(tmp_path):
+    """A run of the results store, as a fresh clone has it: its stored actor's first
+    evaluation run on each terrain gives the stored numbers again (the whole evaluation,
+    10 runs per terrain, is `htssac evaluate RUN --recheck`)."""
+    stored = json.loads((COMMITTED / "eval" / "eval.json").read_text())
+    result = evaluate_run(
+        COMMITTED,
+        terrains=stored["terrains"],
+        steps=stored["steps"],
+        episodes=1,
+        seed=stored["seed"],
+        out_dir=tmp_path / "again",
+        log=None,
+        checkpoint="stored",
+    )
+    first = {r["terrain"]: r for r in stored["episodes_detail"] if r["episode"] == 0}
+    for row in result["episodes_detail"]:
+        old = first[row["terrain"]]
+        for key in ("distance", "steps_survived", "fell", "yaw_mse", "energy", "return"):
+            assert row[key] == pytest.approx(old[key], rel=1e-6), (row["terrain"], key)
