@@ -17,6 +17,7 @@ COMMANDS: dict[str, str] = {
     "evaluate": "evaluate",
     "render": "render",
     "compare": "compare",
+    "results": "results",
     "sweep": "sweep",
 }
 

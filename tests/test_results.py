@@ -1,0 +1,56 @@
+"""docs/results.md: generated from the stores' reports, and kept current."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from htssac.cli import main
+from htssac.results import write_results
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_the_committed_results_page_is_current():
+    """CI's check: docs/results.md is what `htssac results` makes of the stores now."""
+    assert write_results(ROOT / "docs" / "results.md", ROOT / "docs" / "experiments", check=True), (
+        "docs/results.md is not current: run `htssac results` and commit it"
+    )
+
+
+def _report(folder: Path, **over) -> None:
+    speed = {"method": "HTS-SAC", "flat_mean": 1.5, "flat_n": 3, "slope_mean": 0.4, "slope_n": 3}
+    fall = {"method": "HTS-SAC", "flat_mean": 0.1, "slope_mean": 1.0}
+    diff = {"method": "HTS-SAC", "baseline": "SAC", "terrain": "flat", "speed_diff": 0.3,
+            "speed_ci80_low": 0.1, "speed_ci80_high": 0.5, "fall_rate_diff": -0.1,
+            "fall_rate_ci80_low": -0.3, "fall_rate_ci80_high": 0.1}  # fmt: skip
+    report = {
+        "runs": [{"train terrain": "curriculum", "steps": 150000}] * 3,
+        "speed": [speed],
+        "fall_rate": [fall],
+        "baseline": "SAC",
+        "differences": [diff, {**diff, "terrain": "slope", "speed_ci80_low": None}],
+        **over,
+    }
+    (folder / "report").mkdir(parents=True)
+    (folder / "report" / "report.json").write_text(json.dumps(report))
+
+
+def test_a_campaign_section_says_what_differs_in_plain_words(tmp_path, capsys):
+    experiments, page = tmp_path / "docs" / "experiments", tmp_path / "docs" / "results.md"
+    _report(experiments / "mine")
+    args = ["results", "--out", str(page), "--experiments", str(experiments)]
+    assert main([*args, "--check"]) == 1  # nothing written yet
+    assert main(args) == 0
+    text = page.read_text()
+    assert "## mine" in text and "3 run(s), trained on curriculum for 150,000 steps" in text
+    assert "| HTS-SAC | 3 | 1.50 (0.10) | 0.40 (1.00) |" in text
+    assert "| HTS-SAC | flat | faster: +0.30 [+0.10, +0.50] | not told apart: -0.10" in text
+    assert "no interval: fewer than 2 runs a side" in text
+    assert "(experiments/mine/report/speed_per_terrain.png)" in text
+    capsys.readouterr()
+    assert main([*args, "--check"]) == 0
+    (experiments / "mine" / "report" / "report.json").write_text("{broken")
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "report.json: not a readable report" in err
