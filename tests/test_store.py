@@ -310,6 +310,21 @@ def test_a_run_another_campaign_reuses_is_adopted_not_trained(tmp_path, monkeypa
     )
     assert (info.name, info.tag) == ("sac-flat-s0-h8", "h8")  # its own name, the other's numbers
     assert info.metrics == original.metrics and info.eval_rows == original.eval_rows
+    chained = ResultsStore(tmp_path / "third").adopt(  # a reference to a reference
+        "c", adopted, specs[0].config, evaluate, {"name": "c"}
+    )
+    assert stored_files(chained).resolve() == source.run_path("sac-flat-s0").resolve()
+    shutil.rmtree(tmp_path / "third")
+    (adopted / "reference.json").write_text('{"source": "../../../size/runs/x"}')
+    (tmp_path / "size" / "runs" / "x").mkdir()
+    (tmp_path / "size" / "runs" / "x" / "reference.json").write_text(
+        '{"source": "../../../size/runs/sac-flat-s0-h8"}'
+    )
+    with pytest.raises(ValueError, match="the references loop"):
+        stored_files(adopted)
+    shutil.rmtree(tmp_path / "size" / "runs" / "x")
+    store.adopt("sac-flat-s0-h8", source.run_path("sac-flat-s0"), specs[0].config, evaluate,
+                specs[0].describe())  # fmt: skip
     moved = tmp_path.with_name(tmp_path.name + "-moved")  # a clone elsewhere: still found
     shutil.copytree(tmp_path, moved)
     assert (stored_files(moved / "size" / "runs" / "sac-flat-s0-h8") / "metrics.csv").is_file()

@@ -80,7 +80,7 @@ def stored_files(run: str | os.PathLike[str]) -> Path:
         if not isinstance(source, str):
             raise ValueError(f"{ref}: source must be a path, got {source!r}")
         target = Path(os.path.normpath(run / source))
-        if not (target / CONFIG_FILE).is_file():
+        if not ((target / CONFIG_FILE).is_file() or (target / REFERENCE_FILE).is_file()):
             raise ValueError(f"{ref}: the run it refers to is missing ({target})")
         run = target
     return run
