@@ -155,3 +155,24 @@ def test_cli_confirms_among_the_best_epochs_and_evaluates_the_confirmed_one(tmp_
     assert capsys.readouterr().err.strip().splitlines()[-1] == (
         "htssac confirm: error: top must be a positive integer, got 0"
     )
+
+
+def test_a_curriculum_run_logs_its_level_and_resumes_with_it(tmp_path):
+    """A terrain-curriculum run: curriculum_level in metrics.csv, its per-epoch evaluation
+    on the four terrains in turn, and a resume that restores the levels."""
+    options = {"episode_steps": 30, "curriculum": {"levels": 3, "start_level": 2}}
+    cfg = TrainConfig(
+        env_id="htssac/Laikago-v0", terrain="curriculum", env_options=options,
+        total_steps=120, steps_per_epoch=60, start_steps=60, update_after=60, update_every=30,
+        batch_size=16, hidden_sizes=(16, 16), eval_episodes=4, eval_steps=10, progress=False,
+    )  # fmt: skip
+    train(cfg, tmp_path / "run")
+    rows = list(csv.DictReader(open(tmp_path / "run" / "metrics.csv")))
+    levels = [float(r["curriculum_level"]) for r in rows]
+    assert all(0.0 <= lv <= 2.0 for lv in levels)  # random actions: demoted from 2
+    state = torch.load(tmp_path / "run" / "checkpoints" / "latest.pt", weights_only=False)
+    saved = state["env_rng"]["resume_state"]
+    assert sum(saved["levels"].values()) / 3 == levels[-1]
+    train(cfg.with_overrides({"total_steps": 180}, from_text=False), tmp_path / "run", resume=True)
+    rows = list(csv.DictReader(open(tmp_path / "run" / "metrics.csv")))
+    assert [int(r["step"]) for r in rows] == [60, 120, 180]
