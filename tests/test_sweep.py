@@ -238,6 +238,10 @@ def test_sweep_evaluates_laikago_runs(tmp_path):
     assert res["counts"] == {"trained": 1}
     with (out / "sac-flat-s0" / "eval" / "summary.csv").open() as fh:
         assert [r["terrain"] for r in csv.DictReader(fh)] == ["flat", "rough"]
+    # the worker's evaluation names the command that started the sweep, not the worker's
+    provenance = json.loads((out / "sac-flat-s0" / "eval" / "eval.json").read_text())["provenance"]
+    assert "default_worker" not in provenance["command"] and provenance["command"]
+    assert (out / "sac-flat-s0" / "eval" / "policy.pt").is_file()
     # finished and evaluated: a restart starts no task
     again = run_sweep(
         out, specs, num_cpus=2, evaluate={"terrains": ["flat", "rough"], "steps": 10}, log=None

@@ -34,6 +34,7 @@ from __future__ import annotations
 import fnmatch
 import os
 import shutil
+import sys
 import time
 import traceback
 from collections import Counter
@@ -46,6 +47,7 @@ from .fileio import atomic_write_json, atomic_write_text
 from .outputs import markdown_table
 from .store import ResultsStore, evaluation_differs, settings_differ
 from .training.run_folder import (
+    COMMAND_VARIABLE,
     EVAL_DIR,
     RUN_SPEC_FILE,
     STATUS_FILE,
@@ -545,6 +547,10 @@ def _start_ray(
     if _package_path() not in path.split(os.pathsep):
         os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (_package_path(), path) if p)
     os.environ.setdefault("OMP_NUM_THREADS", str(max(1, int(cpus_per_run))))
+    # the workers' evaluations record the sweep's command, not their own (provenance)
+    os.environ.setdefault(
+        COMMAND_VARIABLE, " ".join([os.path.basename(sys.argv[0]), *sys.argv[1:]])
+    )
     ray.init(
         address="local",  # our own, also where a cluster already runs on this machine
         num_cpus=num_cpus or os.cpu_count() or 1,

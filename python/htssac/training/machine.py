@@ -12,6 +12,7 @@ from typing import Any
 import torch
 
 from .config import TrainConfig
+from .run_folder import COMMAND_VARIABLE
 
 
 def resolve_device(config: TrainConfig) -> torch.device:
@@ -132,9 +133,13 @@ def provenance(device: torch.device | None = None) -> dict[str, Any]:
     import sys
     import time
 
+    # a sweep's Ray workers run a worker's argv: the sweep names its own command for them
+    command = os.environ.get(COMMAND_VARIABLE) or " ".join(
+        [os.path.basename(sys.argv[0]), *sys.argv[1:]]
+    )
     return {
         "source": source_commit(),
-        "command": " ".join([os.path.basename(sys.argv[0]), *sys.argv[1:]]),
+        "command": command,
         "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "machine": describe_machine(device or torch.device("cpu")),
     }

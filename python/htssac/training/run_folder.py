@@ -50,6 +50,9 @@ EVAL_FILE = "eval.json"  # under EVAL_DIR: htssac evaluate's settings and result
 POLICY_FILE = "policy.pt"  # under EVAL_DIR: the actor htssac evaluate evaluated
 LOCK_FILE = ".lock"
 RUN_SPEC_FILE = "run.json"
+COMMAND_VARIABLE = "HTSSAC_COMMAND"
+"""Environment variable through which a sweep tells its local workers the command that
+started it, so that their evaluations record it (``eval.json``'s provenance)."""
 MACHINES_FILE = "machines.json"  # one entry per training session: where and on what
 
 
