@@ -323,6 +323,7 @@ class LaikagoEnv(gym.Env):
         self._get_base = c.getBasePositionAndOrientation
         self._get_base_vel = c.getBaseVelocity
         self._get_contacts = c.getContactPoints
+        self._get_link_state = c.getLinkState
         self._euler = c.getEulerFromQuaternion
         self._matrix = c.getMatrixFromQuaternion
 
@@ -584,7 +585,7 @@ class LaikagoEnv(gym.Env):
             if i is None:
                 i = shin_index.get(link)
                 if i is not None:
-                    toe = self._client.getLinkState(robot, self._toes[i])[4]
+                    toe = self._get_link_state(robot, self._toes[i])[4]
                     if math.dist(toe, cp[5]) > FOOT_REACH:
                         i = None
             if i is None:
