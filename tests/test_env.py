@@ -177,6 +177,20 @@ def test_max_rewarded_speed_caps_each_steps_forward_reward() -> None:
             LaikagoEnv(max_rewarded_speed=bad)
 
 
+def test_heading_width_scales_each_forward_step_by_its_heading() -> None:
+    acts = [trot(0.01 * t) for t in range(300)]
+    free, course, _ = run_beside_default(acts, heading_width=0.05)
+    dx = np.asarray(free["rew"])
+    yaw = np.array([i["rpy"][2] for i in free["info"][1:]])
+    assert np.abs(yaw).max() > 0.01  # the trot turns a little: the factor is not all ones
+    expected = np.where(dx > 0, dx * np.exp(-((yaw / 0.05) ** 2)), dx)
+    assert np.allclose(course["rew"], expected, atol=1e-12)
+    assert (np.asarray(course["rew"])[dx > 0] >= 0).all()  # never negative going forward
+    for bad in (0.0, -0.3, float("nan")):
+        with pytest.raises(ValueError, match="heading_width"):
+            LaikagoEnv(heading_width=bad)
+
+
 def test_tilt_penalty_subtracts_the_squared_roll_and_pitch_of_each_step() -> None:
     acts = [trot(0.01 * t) for t in range(150)]
     free, tilted, _ = run_beside_default(acts, tilt_penalty=2.0)

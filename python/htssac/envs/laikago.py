@@ -30,6 +30,10 @@ Conventions (docs/design.md "Laikago environment"):
   ``max_rewarded_speed`` (m/s, off by default): the rewarded Δx of a step is at most
   ``max_rewarded_speed·control_dt``, so running faster than it earns nothing more
   (backward motion is never capped).
+  ``heading_width`` (rad, off by default): a forward Δx of a step is rewarded
+  ``exp(−(ψ/heading_width)²)`` of itself, ψ the base's yaw after the step, so that
+  progress counts fully only along the course (+x) and not at all across it: a
+  bounded heading term that never makes a step's reward negative (so falling never pays).
 * **Fall rule (termination):** the base is lower than the robot's ``min_height`` above the
   terrain under it (Laikago 0.25 m, A1 0.14 m; standing is ≈ 0.47 m / 0.26 m), or
   ``|roll| > 0.8`` rad, or ``|pitch| > 0.8`` rad (≈ 46°).  Truncation after
@@ -122,7 +126,7 @@ class LaikagoEnv(gym.Env):
     ``noise_std`` (overrides of :data:`NOISE_STD`), ``reward`` (dx|dx_energy), ``w_v`` (1),
     ``w_e`` (0.005), ``alive_bonus`` (0), ``fall_penalty`` (0), ``tilt_penalty`` (0, per
     rad²), ``vz_penalty`` (0, per (m/s)²), ``max_rewarded_speed``
-    (None: off; else m/s), ``episode_steps`` (1000),
+    (None: off; else m/s), ``heading_width`` (None: off; else rad), ``episode_steps`` (1000),
     ``action_scale`` (radians of SDK angle per unit action for abduction/hip/knee, the
     robot's default: Laikago 0.4/0.8/0.8), ``action_filter_hz`` (None: off; else the
     cut-off of a first-order low-pass filter on the normalised action, reset to the
@@ -158,6 +162,7 @@ class LaikagoEnv(gym.Env):
         tilt_penalty: float = 0.0,
         vz_penalty: float = 0.0,
         max_rewarded_speed: float | None = None,
+        heading_width: float | None = None,
         episode_steps: int = 1000,
         action_scale: tuple[float, float, float] | None = None,
         action_filter_hz: float | None = None,
@@ -249,6 +254,9 @@ class LaikagoEnv(gym.Env):
         if max_rewarded_speed is not None:
             max_rewarded_speed = number("max_rewarded_speed", max_rewarded_speed, 0.0, strict=True)
         self.max_rewarded_speed = max_rewarded_speed
+        if heading_width is not None:
+            heading_width = number("heading_width", heading_width, 0.0, strict=True)
+        self.heading_width = heading_width
         self.episode_steps = integer("episode_steps", episode_steps, 1)
         self.solver_iterations = integer("solver_iterations", solver_iterations, 1)
 
@@ -489,6 +497,8 @@ class LaikagoEnv(gym.Env):
         rewarded_dx = dx
         if self.max_rewarded_speed is not None:
             rewarded_dx = min(dx, self.max_rewarded_speed * self.control_dt)
+        if self.heading_width is not None and rewarded_dx > 0.0:
+            rewarded_dx *= math.exp(-((info["rpy"][2] / self.heading_width) ** 2))
         reward = self.w_v * rewarded_dx + self.alive_bonus
         if self.reward_type == "dx_energy":
             reward -= self.w_e * self._energy
