@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import warnings
 
@@ -13,7 +14,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import htssac  # noqa: E402,F401  (registers htssac/Laikago-v0)
 from htssac.channels import CHANNEL_NAMES  # noqa: E402
-from htssac.envs import LaikagoEnv, record_rollout, write_rollout  # noqa: E402
+from htssac.envs import LaikagoEnv, LaikagoOptions, record_rollout, write_rollout  # noqa: E402
 
 ENV_ID = "htssac/Laikago-v0"
 TERRAINS = ("flat", "slope", "stairs", "rough")
@@ -402,6 +403,25 @@ def test_action_filter_smooths_a_step_and_resets_with_the_episode() -> None:
     assert dq_filtered < 0.5 * dq_plain
     env.close()
     plain.close()
+
+
+def test_options_are_one_frozen_dataclass_checked_on_construction() -> None:
+    env = LaikagoEnv(terrain="slope", slope_deg=12.0, control_hz=50, w_v=100.0)
+    assert env.options == LaikagoOptions.from_kwargs(
+        "slope", terrain_params={"slope_deg": 12.0}, control_hz=50, w_v=100.0
+    )
+    assert env.options.physics_steps_per_control == 20 and env.control_dt == 0.02
+    assert env.options.action_scale == env.robot_spec.action_scale  # the robot's default
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        env.options.kp = 1.0  # type: ignore[misc]
+    # the same checks without an environment: a config can be checked before any run
+    with pytest.raises(ValueError, match="heading_width"):
+        LaikagoOptions(heading_width=-1.0)
+    with pytest.raises(ValueError, match="slope_deg"):
+        LaikagoOptions(terrain="slope", terrain_params={"slope_deg": 80.0})
+    with pytest.raises(ValueError, match="given twice"):
+        LaikagoOptions.from_kwargs("slope", terrain_params={"slope_deg": 5.0}, slope_deg=6.0)
+    env.close()
 
 
 def test_bad_option_raises_through_gym_make() -> None:

@@ -14,7 +14,8 @@ from .quiet import c_output_silenced
 with c_output_silenced(sys.stderr):  # PyBullet announces its build time on import
     import pybullet  # noqa: F401
 
-from .laikago import MAX_TILT, NOISE_STD, REWARDS, LaikagoEnv
+from .laikago import MAX_TILT, LaikagoEnv
+from .options import NOISE_STD, REWARDS, LaikagoOptions
 from .render import record_rollout, write_rollout
 from .robots import ROBOTS, RobotSpec
 from .terrain import TERRAIN_NAMES, make_terrain
@@ -29,6 +30,7 @@ __all__ = [
     "HistoryWrapper",
     "channel_names_of",
     "LaikagoEnv",
+    "LaikagoOptions",
     "RobotSpec",
     "make_terrain",
     "record_rollout",

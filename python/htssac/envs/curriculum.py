@@ -31,6 +31,7 @@ from htssac.checks import integer, number
 from htssac.choices import CURRICULUM, TERRAIN_NAMES
 
 from .laikago import LaikagoEnv
+from .options import LaikagoOptions
 
 DIFFICULTY: dict[str, tuple[str, float]] = {
     "slope": ("slope_deg", 15.0),
@@ -135,21 +136,13 @@ class TerrainCurriculumEnv(gym.Env):
         self, curriculum: Mapping[str, Any] | CurriculumSpec | None = None, **laikago: Any
     ) -> None:
         super().__init__()
-        self.curriculum = CurriculumSpec.from_mapping(curriculum)
-        given = sorted({"terrain_params", "terrain_seed"} & set(laikago))
-        if given:
-            raise ValueError(f"the curriculum sets the terrains itself; {given} cannot be given")
-        self._laikago = dict(laikago)
-        spec = self.curriculum
+        self.curriculum = spec = CurriculumSpec.from_mapping(curriculum)
         # every cell now (no simulator is started before its first reset), so a bad
         # option fails here, not episodes later
-        self.cells: dict[tuple[str, int], LaikagoEnv] = {}
-        for t in spec.terrains:
-            for level in range(spec.level_count(t)):
-                params = {} if spec.evaluate else spec.terrain_params(t, level)
-                self.cells[(t, level)] = LaikagoEnv(t, terrain_params=params, **laikago)
-                if spec.evaluate:
-                    break
+        self.cells: dict[tuple[str, int], LaikagoEnv] = {
+            cell: LaikagoEnv(t, terrain_params=params, **laikago)
+            for cell, (t, params) in curriculum_cells(spec, laikago).items()
+        }
         first = next(iter(self.cells.values()))
         self.observation_space, self.action_space = first.observation_space, first.action_space
         self.channel_names = first.channel_names
@@ -249,6 +242,31 @@ class TerrainCurriculumEnv(gym.Env):
     def close(self) -> None:
         for cell in self.cells.values():
             cell.close()
+
+
+def curriculum_cells(
+    spec: CurriculumSpec, laikago: Mapping[str, Any]
+) -> dict[tuple[str, int], tuple[str, dict[str, float]]]:
+    """Every (terrain, level) cell of ``spec``: its terrain and terrain parameters (the
+    evaluation version has one cell a terrain, at the terrain's defaults)."""
+    given = sorted({"terrain_params", "terrain_seed"} & set(laikago))
+    if given:
+        raise ValueError(f"the curriculum sets the terrains itself; {given} cannot be given")
+    cells = {}
+    for t in spec.terrains:
+        for level in range(1 if spec.evaluate else spec.level_count(t)):
+            cells[(t, level)] = (t, {} if spec.evaluate else spec.terrain_params(t, level))
+    return cells
+
+
+def check_laikago_options(terrain: str = "flat", curriculum: Any = None, **options: Any) -> None:
+    """Check the keywords of :func:`make_laikago` without building an environment: one
+    ValueError naming the bad option, as the environment itself would raise."""
+    if terrain != CURRICULUM:
+        LaikagoOptions.from_kwargs(terrain, **options)
+        return
+    for t, params in curriculum_cells(CurriculumSpec.from_mapping(curriculum), options).values():
+        LaikagoOptions.from_kwargs(t, terrain_params=params, **options)
 
 
 def make_laikago(terrain: str = "flat", curriculum: Any = None, **options: Any) -> gym.Env:

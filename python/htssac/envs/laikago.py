@@ -58,10 +58,8 @@ Conventions (docs/design.md "Laikago environment"):
 
 from __future__ import annotations
 
-import inspect
 import math
 import sys
-from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -72,30 +70,11 @@ from gymnasium import spaces
 from pybullet_utils import bullet_client
 
 from ..channels import CHANNEL_NAMES
-from ..checks import integer, number
+from ..checks import number
+from .options import LaikagoOptions
 from .quiet import c_output_silenced
 from .robots import PHYSICS_DT, ROBOTS, MotorModel, RobotSpec
-from .terrain import TERRAIN_NAMES, TERRAINS, Terrain, make_terrain
-
-REWARDS: tuple[str, ...] = ("dx", "dx_energy")
-
-XY_CHANNELS: tuple[str, ...] = ("displacement", "velocity")
-"""What observation channels 0 and 1 hold: the paper's base displacement x, y from the
-episode's start (``base_x``, ``base_y``), or the base's world-frame velocity over the last
-control step (``base_vx``, ``base_vy``, m/s).  The displacement grows without bound as the
-robot gets faster, so a policy meets values it never trained on; the velocity stays in the
-range of the gait."""
-
-
-NOISE_STD: dict[str, float] = {
-    "position": 0.005,
-    "linear_velocity": 0.05,
-    "orientation": 0.01,
-    "angular_velocity": 0.05,
-    "joint_angle": 0.01,
-    "joint_velocity": 0.1,
-}
-"""Default standard deviations of the Gaussian sensor noise, per channel group (SI units)."""
+from .terrain import Terrain
 
 _NOISE_GROUPS = (
     ("position", slice(0, 3)),  # channels 0 and 1 use "linear_velocity" with xy velocity
@@ -123,7 +102,7 @@ class LaikagoEnv(gym.Env):
     ``terrain`` (flat|slope|stairs|rough), ``robot`` (laikago|a1), ``control_hz`` or
     ``physics_steps_per_control`` (default 10 → 100 Hz), ``actuator_latency`` (s, 0.002),
     ``kp`` (60), ``kd`` (1), ``sensor_noise`` (True/False or a scale factor),
-    ``noise_std`` (overrides of :data:`NOISE_STD`), ``reward`` (dx|dx_energy), ``w_v`` (1),
+    ``noise_std`` (overrides of :data:`~htssac.envs.options.NOISE_STD`), ``reward`` (dx|dx_energy), ``w_v`` (1),
     ``w_e`` (0.005), ``alive_bonus`` (0), ``fall_penalty`` (0), ``tilt_penalty`` (0, per
     rad²), ``vz_penalty`` (0, per (m/s)²), ``max_rewarded_speed``
     (None: off; else m/s), ``heading_width`` (None: off; else rad), ``episode_steps`` (1000),
@@ -131,7 +110,7 @@ class LaikagoEnv(gym.Env):
     robot's default: Laikago 0.4/0.8/0.8), ``action_filter_hz`` (None: off; else the
     cut-off of a first-order low-pass filter on the normalised action, reset to the
     standing pose with the episode), ``xy_channels`` (displacement|velocity, see
-    :data:`XY_CHANNELS`),
+    the options' ``XY_CHANNELS``),
     ``terrain_params`` (a mapping, see :mod:`htssac.envs.terrain`; its entries may also be
     given as top-level keywords, e.g. ``slope_deg=12``), ``terrain_seed`` (fixes the rough
     heightfield), ``render_mode`` ("rgb_array"), ``render_width``/``render_height``,
@@ -142,171 +121,44 @@ class LaikagoEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 100}
 
-    def __init__(
-        self,
-        terrain: str = "flat",
-        robot: str = "laikago",
-        *,
-        control_hz: float | None = None,
-        physics_steps_per_control: int | None = None,
-        actuator_latency: float = 0.002,
-        kp: float = 60.0,
-        kd: float = 1.0,
-        sensor_noise: bool | float = True,
-        noise_std: Mapping[str, float] | None = None,
-        reward: str = "dx",
-        w_v: float = 1.0,
-        w_e: float = 0.005,
-        alive_bonus: float = 0.0,
-        fall_penalty: float = 0.0,
-        tilt_penalty: float = 0.0,
-        vz_penalty: float = 0.0,
-        max_rewarded_speed: float | None = None,
-        heading_width: float | None = None,
-        episode_steps: int = 1000,
-        action_scale: tuple[float, float, float] | None = None,
-        action_filter_hz: float | None = None,
-        xy_channels: str = "displacement",
-        terrain_params: Mapping[str, Any] | None = None,
-        terrain_seed: int | None = None,
-        render_mode: str | None = None,
-        render_width: int = 320,
-        render_height: int = 240,
-        solver_iterations: int = 50,
-        **terrain_kwargs: Any,
-    ) -> None:
+    def __init__(self, terrain: str = "flat", robot: str = "laikago", **options: Any) -> None:
         super().__init__()
-        # ----- validation ---------------------------------------------------------------
-        if robot not in ROBOTS:
-            raise ValueError(f"unknown robot {robot!r}; valid robots: {list(ROBOTS)}")
-        if terrain not in TERRAIN_NAMES:
-            raise ValueError(f"unknown terrain {terrain!r}; valid terrains: {list(TERRAIN_NAMES)}")
-        params = dict(terrain_params or {})
-        overlap = sorted(set(params) & set(terrain_kwargs))
-        if overlap:
-            raise ValueError(f"terrain parameters given twice: {overlap}")
-        params.update(terrain_kwargs)
-        # Unknown keywords land in terrain_kwargs too: name every valid option.
-        valid = TERRAINS[terrain].parameter_names()
-        unknown = sorted(set(params) - set(valid))
-        if unknown:
-            options = [n for n in inspect.signature(LaikagoEnv.__init__).parameters][1:-1]
-            raise ValueError(
-                f"unknown option(s) {unknown}; valid options: {options}; valid parameters "
-                f"of terrain {terrain!r}: {list(valid)}"
-            )
-        self.terrain: Terrain = make_terrain(terrain, params)
-
-        steps = None
-        if physics_steps_per_control is not None:
-            steps = integer("physics_steps_per_control", physics_steps_per_control, 1)
-        if control_hz is not None:
-            hz = number("control_hz", control_hz, 0.0, strict=True)
-            n = 1.0 / (hz * PHYSICS_DT)
-            if abs(n - round(n)) > 1e-6 or round(n) < 1:
-                raise ValueError(
-                    f"control_hz must divide the {1 / PHYSICS_DT:.0f} Hz physics rate, got {control_hz}"
-                )
-            if steps is not None and steps != round(n):
-                raise ValueError(
-                    f"control_hz={control_hz} and physics_steps_per_control={steps} disagree"
-                )
-            steps = int(round(n))
-        self.physics_steps_per_control = 10 if steps is None else steps
-        self.control_dt = self.physics_steps_per_control * PHYSICS_DT
+        # Every option is checked once, where it is defined (htssac.envs.options).
+        o = LaikagoOptions.from_kwargs(terrain, robot, **options)
+        self.options = o
+        self.terrain: Terrain = o.make_terrain()
+        self.robot_spec: RobotSpec = ROBOTS[o.robot]
+        self.physics_steps_per_control: int = o.physics_steps_per_control or 0
+        self.control_dt = o.control_dt
         # Video wrappers read render_fps: one frame per control step.
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.control_dt))}
+        self.render_mode = o.render_mode  # gymnasium reads it from the environment
 
-        latency = number("actuator_latency", actuator_latency, 0.0)
-        self.actuator_latency = latency
-        self.latency_steps = int(round(latency / PHYSICS_DT))
-        self.kp = number("kp", kp, 0.0)
-        self.kd = number("kd", kd, 0.0)
-
-        if isinstance(sensor_noise, (bool, np.bool_)):
-            self.noise_scale = 1.0 if sensor_noise else 0.0
-        else:
-            self.noise_scale = number("sensor_noise", sensor_noise, 0.0)
-        std = dict(NOISE_STD)
-        for key, value in (noise_std or {}).items():
-            if key not in NOISE_STD:
-                raise ValueError(f"unknown noise_std key {key!r}; valid keys: {list(NOISE_STD)}")
-            std[key] = number(f"noise_std[{key!r}]", value, 0.0)
-        self.noise_std = std
-        if xy_channels not in XY_CHANNELS:
-            raise ValueError(f"unknown xy_channels {xy_channels!r}; valid: {list(XY_CHANNELS)}")
-        self.xy_channels = xy_channels
         self._noise_vec = np.zeros(len(CHANNEL_NAMES))
         for key, sl in _NOISE_GROUPS:
-            self._noise_vec[sl] = std[key] * self.noise_scale
-        if xy_channels == "velocity":
-            self._noise_vec[0:2] = std["linear_velocity"] * self.noise_scale
-
-        if reward not in REWARDS:
-            raise ValueError(f"unknown reward {reward!r}; valid rewards: {list(REWARDS)}")
-        self.reward_type = reward
-        self.w_v = number("w_v", w_v)
-        self.w_e = number("w_e", w_e, 0.0)
-        self.alive_bonus = number("alive_bonus", alive_bonus)
-        self.fall_penalty = number("fall_penalty", fall_penalty, 0.0)
-        self.tilt_penalty = number("tilt_penalty", tilt_penalty, 0.0)
-        self.vz_penalty = number("vz_penalty", vz_penalty, 0.0)
-        if max_rewarded_speed is not None:
-            max_rewarded_speed = number("max_rewarded_speed", max_rewarded_speed, 0.0, strict=True)
-        self.max_rewarded_speed = max_rewarded_speed
-        if heading_width is not None:
-            heading_width = number("heading_width", heading_width, 0.0, strict=True)
-        self.heading_width = heading_width
-        self.episode_steps = integer("episode_steps", episode_steps, 1)
-        self.solver_iterations = integer("solver_iterations", solver_iterations, 1)
-
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"unknown render_mode {render_mode!r}; valid: {self.metadata['render_modes']}"
-            )
-        self.render_mode = render_mode
-        self.render_width = integer("render_width", render_width, 16)
-        self.render_height = integer("render_height", render_height, 16)
-        if terrain_seed is not None:
-            terrain_seed = integer("terrain_seed", terrain_seed, 0)
-        self.terrain_seed = terrain_seed
-
-        self.robot_spec: RobotSpec = ROBOTS[robot]
-        rs = self.robot_spec
-        if action_scale is None:
-            action_scale = rs.action_scale
-        if len(tuple(action_scale)) != 3:
-            raise ValueError(
-                f"action_scale must be 3 numbers (abd, hip, knee), got {action_scale!r}"
-            )
-        scale = [number("action_scale", v, 0.0, strict=True) for v in action_scale]
-        self.action_scale = np.tile(np.asarray(scale), 4)
-        if action_filter_hz is None:
-            self.action_filter_hz = None
-            self._filter_keep = 0.0
-        else:
-            hz = number("action_filter_hz", action_filter_hz, 0.0, strict=True)
-            self.action_filter_hz = hz
-            # Exact discretisation of the first-order low-pass y' = 2πf (a − y) over one
-            # control step with the action held: y ← y + (1 − e^{−2πf·dt}) (a − y).
-            self._filter_keep = math.exp(-2.0 * math.pi * hz * self.control_dt)
+            self._noise_vec[sl] = o.noise_std[key] * o.noise_scale
+        if o.xy_channels == "velocity":
+            self._noise_vec[0:2] = o.noise_std["linear_velocity"] * o.noise_scale
+        self.action_scale = np.tile(np.asarray(o.action_scale), 4)
+        self._filter_keep = o.filter_keep
         self._filtered_action = np.zeros(12)
 
         # ----- spaces -------------------------------------------------------------------
         self.channel_names: tuple[str, ...] = (
             ("base_vx", "base_vy") + CHANNEL_NAMES[2:]
-            if xy_channels == "velocity"
+            if o.xy_channels == "velocity"
             else CHANNEL_NAMES
         )
         self.observation_space = spaces.Box(-np.inf, np.inf, (len(CHANNEL_NAMES),), np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (12,), np.float32)
 
         # ----- constant vectors -----------------------------------------------------------
+        rs = self.robot_spec
         self._dir = rs.direction_vector
         self._off = rs.offset_vector
         self._stand_sdk = rs.standing_vector
         self._stand_urdf = rs.sdk_to_urdf(self._stand_sdk)
-        self._motor = MotorModel(self.kp, self.kd, rs.torque_limit_vector, self.latency_steps)
+        self._motor = MotorModel(o.kp, o.kd, rs.torque_limit_vector, o.latency_steps)
 
         # ----- simulation (built lazily on the first reset) -------------------------------
         self._client: bullet_client.BulletClient | None = None
@@ -347,7 +199,7 @@ class LaikagoEnv(gym.Env):
         c.resetSimulation()
         c.setPhysicsEngineParameter(
             fixedTimeStep=PHYSICS_DT,
-            numSolverIterations=self.solver_iterations,
+            numSolverIterations=self.options.solver_iterations,
             deterministicOverlappingPairs=1,
         )
         c.setGravity(0.0, 0.0, -9.8)
@@ -408,8 +260,8 @@ class LaikagoEnv(gym.Env):
         ``options={"start_yaw": rad}`` turns the robot in place to that heading first."""
         super().reset(seed=seed)
         if self.terrain.needs_seed:
-            if self.terrain_seed is not None:
-                tseed: int | None = self.terrain_seed
+            if self.options.terrain_seed is not None:
+                tseed: int | None = self.options.terrain_seed
             elif seed is not None or self._episode_terrain_seed is None:
                 tseed = int(self.np_random.integers(2**31 - 1))
             else:
@@ -463,7 +315,7 @@ class LaikagoEnv(gym.Env):
         if not self._reset_done:
             raise RuntimeError("call reset() before step()")
         a = self._sanitize(action)
-        if self.action_filter_hz is not None:
+        if self.options.action_filter_hz is not None:
             self._filtered_action = a + self._filter_keep * (self._filtered_action - a)
             a = self._filtered_action
         target_sdk = self._stand_sdk + a * self.action_scale
@@ -495,23 +347,23 @@ class LaikagoEnv(gym.Env):
         dx = x - self._x_prev
         self._x_prev = x
         rewarded_dx = dx
-        if self.max_rewarded_speed is not None:
-            rewarded_dx = min(dx, self.max_rewarded_speed * self.control_dt)
-        if self.heading_width is not None and rewarded_dx > 0.0:
-            rewarded_dx *= math.exp(-((info["rpy"][2] / self.heading_width) ** 2))
-        reward = self.w_v * rewarded_dx + self.alive_bonus
-        if self.reward_type == "dx_energy":
-            reward -= self.w_e * self._energy
-        if self.tilt_penalty:
+        if self.options.max_rewarded_speed is not None:
+            rewarded_dx = min(dx, self.options.max_rewarded_speed * self.control_dt)
+        if self.options.heading_width is not None and rewarded_dx > 0.0:
+            rewarded_dx *= math.exp(-((info["rpy"][2] / self.options.heading_width) ** 2))
+        reward = self.options.w_v * rewarded_dx + self.options.alive_bonus
+        if self.options.reward == "dx_energy":
+            reward -= self.options.w_e * self._energy
+        if self.options.tilt_penalty:
             roll, pitch = info["rpy"][0], info["rpy"][1]
-            reward -= self.tilt_penalty * (roll * roll + pitch * pitch)
-        if self.vz_penalty:
+            reward -= self.options.tilt_penalty * (roll * roll + pitch * pitch)
+        if self.options.vz_penalty:
             vz = info["base_velocity"][2]
-            reward -= self.vz_penalty * vz * vz
+            reward -= self.options.vz_penalty * vz * vz
         terminated = bool(info["fell"])
         if terminated:
-            reward -= self.fall_penalty
-        truncated = self._steps >= self.episode_steps and not terminated
+            reward -= self.options.fall_penalty
+        truncated = self._steps >= self.options.episode_steps and not terminated
         return obs, float(reward), terminated, truncated, info
 
     def _observe(self) -> tuple[np.ndarray, dict[str, Any]]:
@@ -539,7 +391,7 @@ class LaikagoEnv(gym.Env):
             + tuple(contacts)
         )
         true[:3] -= self._start
-        if self.xy_channels == "velocity":
+        if self.options.xy_channels == "velocity":
             # Velocity over the last control step (0 at reset), from the true positions.
             px, py = self._xy_prev
             true[0] = (pos[0] - px) / self.control_dt
@@ -548,7 +400,7 @@ class LaikagoEnv(gym.Env):
         true[9:21] *= self._dir  # URDF → SDK motor convention
         true[9:21] -= self._off
         true[21:33] *= self._dir
-        if self.noise_scale > 0.0:
+        if self.options.noise_scale > 0.0:
             obs = true.copy()
             obs[:33] += self.np_random.standard_normal(33) * self._noise_vec[:33]
         else:
@@ -616,16 +468,21 @@ class LaikagoEnv(gym.Env):
             cameraTargetPosition=pos, distance=1.6, yaw=40.0, pitch=-25.0, roll=0.0, upAxisIndex=2
         )
         proj = c.computeProjectionMatrixFOV(
-            fov=60.0, aspect=self.render_width / self.render_height, nearVal=0.05, farVal=30.0
+            fov=60.0,
+            aspect=self.options.render_width / self.options.render_height,
+            nearVal=0.05,
+            farVal=30.0,
         )
         _, _, rgba, _, _ = c.getCameraImage(
-            self.render_width,
-            self.render_height,
+            self.options.render_width,
+            self.options.render_height,
             viewMatrix=view,
             projectionMatrix=proj,
             renderer=pybullet.ER_TINY_RENDERER,
         )
-        rgba = np.asarray(rgba, dtype=np.uint8).reshape(self.render_height, self.render_width, 4)
+        rgba = np.asarray(rgba, dtype=np.uint8).reshape(
+            self.options.render_height, self.options.render_width, 4
+        )
         return np.ascontiguousarray(rgba[:, :, :3])
 
     def close(self) -> None:

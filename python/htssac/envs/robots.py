@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..channels import LEGS
+
 PHYSICS_DT: float = 0.001
 """Physics time step in seconds (docs/design.md: 1 ms)."""
 
@@ -71,21 +73,19 @@ class RobotSpec:
         return np.tile(np.asarray(self.action_scale, dtype=np.float64), 4)
 
 
-_LEGS = ("FR", "FL", "RR", "RL")
-
 LAIKAGO = RobotSpec(
     name="laikago",
     urdf="laikago/laikago_toes_zup.urdf",
     joint_names=tuple(
         name
-        for leg in _LEGS
+        for leg in LEGS
         for name in (
             f"{leg}_hip_motor_2_chassis_joint",
             f"{leg}_upper_leg_2_hip_motor_joint",
             f"{leg}_lower_leg_2_upper_leg_joint",
         )
     ),
-    toe_names=tuple(f"toe{leg}" for leg in _LEGS),
+    toe_names=tuple(f"toe{leg}" for leg in LEGS),
     standing_pose=(0.0, 0.67, -1.25),
     offsets=(0.0, -0.6, 0.66),
     directions=(-1, 1, 1, 1, 1, 1, -1, 1, 1, 1, 1, 1),
@@ -102,10 +102,10 @@ A1 = RobotSpec(
     urdf="a1/a1.urdf",
     joint_names=tuple(
         name
-        for leg in _LEGS
+        for leg in LEGS
         for name in (f"{leg}_hip_joint", f"{leg}_upper_joint", f"{leg}_lower_joint")
     ),
-    toe_names=tuple(f"{leg}_toe" for leg in _LEGS),
+    toe_names=tuple(f"{leg}_toe" for leg in LEGS),
     standing_pose=(0.0, 0.9, -1.8),
     offsets=(0.0, 0.0, 0.0),
     directions=(1,) * 12,

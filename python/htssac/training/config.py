@@ -20,7 +20,7 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
-from htssac import ENV_ID as LAIKAGO_ID
+from htssac import ENV_ID
 from htssac.checks import is_integer
 from htssac.choices import ALGOS, ENCODERS, PRECISIONS, SAC_FAMILY
 from htssac.fileio import atomic_write_json, read_toml
@@ -38,7 +38,7 @@ class TrainConfig:
 
     # what to train
     algo: str = "sac"
-    env_id: str = LAIKAGO_ID
+    env_id: str = ENV_ID
     terrain: str = "flat"
     env_options: dict[str, Any] = field(default_factory=dict)
     layout: str | None = None  # layout JSON path (required by hts-sac)
@@ -207,8 +207,12 @@ class TrainConfig:
         if not self.is_laikago and self.terrain != "flat":
             raise ValueError(
                 f"terrain {self.terrain!r}: {self.env_id} has no terrains "
-                f"(the Laikago, {LAIKAGO_ID}, has them)"
+                f"(the Laikago, {ENV_ID}, has them)"
             )
+        if self.is_laikago:  # the environment's own checks, before any run starts
+            from htssac.envs.curriculum import check_laikago_options  # imports PyBullet
+
+            check_laikago_options(**self.env_kwargs)
         if self.algo not in ALGOS:
             raise ValueError(f"unknown algorithm {self.algo!r}; expected one of {ALGOS}")
         if self.encoder not in ENCODERS:
