@@ -3,7 +3,7 @@
 Every method trains on the same environment (the htssac config's ``env_options``) for the
 same budget.  Every ``--eval-every`` steps the deterministic policy runs one 1000-step
 episode on flat ground.  The policy *walks* when that run covers >= 0.4 m/s over the full
-10 s without a fall (``htssac.evaluation.walks``).  Time to walk is the training step and
+10 s without a fall (``htssac.rollout.walks``).  Time to walk is the training step and
 the wall seconds of the first evaluation where it walks.
 
 Methods:
@@ -94,8 +94,8 @@ def _htssac_config(method: str, seed: int, args: argparse.Namespace):
 
 
 def _curve_from_metrics(run_dir: Path, method: str, seed: int) -> list[dict[str, Any]]:
-    from htssac.evaluation import walks
-    from htssac.report import read_csv
+    from htssac.experiments.report.runs import read_csv
+    from htssac.rollout import walks
 
     rows = []
     for r in read_csv(run_dir / "metrics.csv"):
@@ -161,8 +161,8 @@ def _run_sb3(seed: int, args: argparse.Namespace, run_dir: Path) -> list[dict]:
     from stable_baselines3.common.callbacks import BaseCallback
 
     import htssac  # noqa: F401  (registers the environment)
-    from htssac.evaluation import rollout, walks
     from htssac.fileio import atomic_write_csv
+    from htssac.rollout import rollout, walks
 
     cfg = _htssac_config("sac", seed, args)
     env_kwargs = _sb3_env_kwargs(seed, args)
@@ -300,7 +300,7 @@ def first_walk(curve: list[dict[str, Any]]) -> dict[str, Any] | None:
 
 
 def _read_runs(out: Path) -> list[tuple[dict[str, Any], list[dict[str, Any]]]]:
-    from htssac.report import read_csv
+    from htssac.experiments.report.runs import read_csv
 
     runs = []
     for result_path in sorted((out / "runs").glob(f"*/{RESULT_FILE}")):
@@ -354,7 +354,7 @@ def _episodes_said(rows: list[dict[str, Any]]) -> str:
 def write_summary(out: Path, note: str = "") -> str:
     """Rebuild ``summary.md``/``.csv``, ``curves.csv`` and ``curves.png`` from the runs."""
     from htssac.fileio import atomic_write_csv, atomic_write_text
-    from htssac.report import atomic_savefig, markdown_table, pyplot
+    from htssac.outputs import atomic_savefig, markdown_table, pyplot
 
     runs = _read_runs(out)
     rows, curves = [], []

@@ -107,7 +107,7 @@ def test_cycle_finder_finds_a_cycle():
 
 def test_python_modules_import_without_cycles():
     graph = python_import_graph()
-    assert "htssac.training.run_folder" in graph["htssac.store"]  # the graph sees imports
+    assert "htssac.rollout" in graph["htssac.training.epochs"]  # the graph sees imports
     assert cycles(graph) == []
 
 
@@ -115,3 +115,25 @@ def test_rust_modules_use_each_other_without_cycles():
     graph = rust_use_graph()
     assert "strips" in graph["pair"]  # the graph sees uses
     assert cycles(graph) == []
+
+
+LOWER_LAYERS = ("htssac.training", "htssac.agents", "htssac.envs", "htssac.rollout")
+"""Packages and modules below the evaluation: evaluation runs them, never the reverse."""
+
+
+def _in_layer(module: str, layer: str) -> bool:
+    return module == layer or module.startswith(f"{layer}.")
+
+
+def test_lower_layers_import_nothing_from_the_evaluation():
+    graph = python_import_graph()
+    for layer in LOWER_LAYERS:
+        starts = [m for m in graph if _in_layer(m, layer)]
+        assert starts, f"no module of {layer}"  # the layer is where the test looks
+        reached, todo = set(starts), list(starts)
+        while todo:  # every module reachable from the layer, at any depth
+            for target in graph[todo.pop()] - reached:
+                reached.add(target)
+                todo.append(target)
+        upward = sorted(m for m in reached if _in_layer(m, "htssac.evaluation"))
+        assert upward == [], f"{layer} imports the evaluation: {upward}"

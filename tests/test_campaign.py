@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from htssac.campaign import load_campaign
+from htssac.experiments.campaign import load_campaign
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -162,7 +162,7 @@ def test_end_to_end(tmp_path):
 
 
 def test_train_or_resume(tmp_path):
-    from htssac.pipeline import train_or_resume
+    from htssac.training.run_folder import train_or_resume
 
     calls = []
 

@@ -13,7 +13,7 @@ pytest.importorskip("pybullet")
 
 from htssac.cli import main  # noqa: E402
 from htssac.evaluation import evaluate_run  # noqa: E402
-from htssac.store import ResultsStore  # noqa: E402
+from htssac.experiments.store import ResultsStore  # noqa: E402
 from htssac.training import TrainConfig, load_policy, train  # noqa: E402
 
 

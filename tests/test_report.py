@@ -10,9 +10,11 @@ import numpy as np
 import pytest
 
 from htssac.evaluation import Trace
+from htssac.experiments.report import compare_runs, read_run
+from htssac.experiments.report.runs import algo_label, machines_label
+from htssac.experiments.report.stats import mean_ci80
 from htssac.fileio import atomic_write_bytes, atomic_write_csv, atomic_write_json
 from htssac.layout import HistoryLayout
-from htssac.report import algo_label, compare_runs, machines_label, mean_ci80, read_run
 
 TERRAINS = ("flat", "slope", "stairs", "rough")
 
@@ -165,14 +167,14 @@ def test_compare_paths_skip_files_of_a_sweep_glob(tmp_path) -> None:
     [(1, 3.078), (2, 1.886), (5, 1.476), (11, 1.363), (13, 1.350), (25, 1.316), (40, 1.303)],
 )
 def test_t90_matches_the_t_table_between_its_usual_rows(df, quantile):
-    from htssac.report import t90
+    from htssac.experiments.report.stats import t90
 
     assert t90(df) == pytest.approx(quantile, abs=1e-3)
     assert math.isnan(t90(0))
 
 
 def test_difference_ci80_is_welchs_interval():
-    from htssac.report import difference_ci80, t90
+    from htssac.experiments.report.stats import difference_ci80, t90
 
     a, b = [1.0, 2.0, 3.0], [0.0, 0.5, 1.0, 1.5]
     diff, low, high = difference_ci80(a, b)

@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 from htssac.cli import main
-from htssac.results import write_results
+from htssac.experiments.results import write_results
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -9,7 +9,7 @@ import sys
 import pytest
 from tiny_configs import pendulum_config
 
-from htssac.store import ResultsStore, is_store, stored_files
+from htssac.experiments.store import ResultsStore, is_store, stored_files
 from htssac.training.run_folder import write_status
 
 _config = pendulum_config
@@ -125,7 +125,7 @@ def test_a_campaign_of_two_tiny_runs_across_machines(tmp_path, monkeypatch):
     store, and compare reads the store."""
     pytest.importorskip("ray")
     from htssac import cli
-    from htssac.sweep import plan_runs, run_sweep
+    from htssac.experiments.sweep import plan_runs, run_sweep
 
     store = tmp_path / "docs" / "experiments" / "tiny"
     specs = plan_runs("sac", "0,1", "flat", base_config=_config(), tag="h8")
@@ -173,7 +173,7 @@ def _tree(root):
 def test_a_dry_run_plans_like_the_sweep_and_changes_nothing(tmp_path, monkeypatch):
     """--dry-run: every run's outcome as the sweep would decide it (stored, skipped, to
     run, later, in use), each run's state in OUT, and not a file written or removed."""
-    from htssac.sweep import plan_runs, run_sweep
+    from htssac.experiments.sweep import plan_runs, run_sweep
     from htssac.training.run_folder import RunFolderLock, run_state
 
     monkeypatch.setitem(sys.modules, "ray", None)  # a dry run never needs Ray
@@ -221,7 +221,7 @@ def test_only_picks_the_runs_a_session_trains(tmp_path, monkeypatch, capsys):
     --max-runs), the rest wait; stored runs stay stored; a pattern that matches no run of
     the sweep is refused by name, from the command line as one error line."""
     from htssac import cli
-    from htssac.sweep import plan_runs, run_sweep
+    from htssac.experiments.sweep import plan_runs, run_sweep
 
     monkeypatch.setitem(sys.modules, "ray", None)  # dry runs only
     specs = plan_runs("sac,td3", "0-2", "flat", base_config=_config())
@@ -276,12 +276,14 @@ def test_a_run_another_campaign_reuses_is_adopted_not_trained(tmp_path, monkeypa
     not, and is never trained here; a run with other settings cannot stand for it."""
     import dataclasses
 
-    import htssac.report
-    from htssac.sweep import plan_runs, run_sweep
+    import htssac.experiments.report
+    from htssac.experiments.sweep import plan_runs, run_sweep
 
     monkeypatch.setitem(sys.modules, "ray", None)  # nothing to train: Ray is not started
     reports = []  # the fake runs' traces are no traces: the report is only recorded
-    monkeypatch.setattr(htssac.report, "compare_runs", lambda runs, *a, **k: reports.append(runs))
+    monkeypatch.setattr(
+        htssac.experiments.report, "compare_runs", lambda runs, *a, **k: reports.append(runs)
+    )
     evaluate = {"terrains": ["flat"], "steps": 20, "episodes": 2, "checkpoint": "best"}
     source = ResultsStore(tmp_path / "methods")
     specs = [
@@ -305,8 +307,8 @@ def test_a_run_another_campaign_reuses_is_adopted_not_trained(tmp_path, monkeypa
     assert stored_files(adopted).resolve() == source.run_path("sac-flat-s0").resolve()
     assert (stored_files(adopted) / "eval" / "flat" / "trace_ep0.npz").is_file()
     info, original = (
-        htssac.report.read_run(adopted),
-        htssac.report.read_run(source.run_path("sac-flat-s0")),
+        htssac.experiments.report.read_run(adopted),
+        htssac.experiments.report.read_run(source.run_path("sac-flat-s0")),
     )
     assert (info.name, info.tag) == ("sac-flat-s0-h8", "h8")  # its own name, the other's numbers
     assert info.metrics == original.metrics and info.eval_rows == original.eval_rows

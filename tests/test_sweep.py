@@ -10,7 +10,7 @@ import sys
 import pytest
 from tiny_configs import pendulum_config
 
-from htssac.sweep import parse_seeds, plan_runs, run_name, run_sweep
+from htssac.experiments.sweep import parse_seeds, plan_runs, run_name, run_sweep
 
 ray = pytest.importorskip("ray")
 pytest.importorskip("torch")
@@ -286,7 +286,7 @@ def test_sweep_without_ray_says_how_to_install_it(tmp_path, capsys, monkeypatch)
 def test_a_run_another_process_trains_keeps_its_status(tmp_path):
     """A run whose folder lock is held elsewhere is left alone by the sweep ("in use")
     and never marked failed, even when a task reaches it and fails on the lock."""
-    from htssac.sweep import execute_run
+    from htssac.experiments.sweep import execute_run
     from htssac.training import train
     from htssac.training.run_folder import RunFolderLock, read_status
 

@@ -705,7 +705,7 @@ def test_keep_epochs_keeps_each_evaluated_epochs_policy_and_follows_a_resume(tmp
 
 
 def test_confirm_needs_kept_epochs_and_the_confirmed_checkpoint_a_confirm(tmp_path):
-    from htssac.confirm import confirm_run
+    from htssac.evaluation import confirm_run
 
     run = tmp_path / "run"
     train(quick(total_steps=200), run)  # keep_epochs is off by default
@@ -719,7 +719,7 @@ def test_confirm_needs_kept_epochs_and_the_confirmed_checkpoint_a_confirm(tmp_pa
 def test_confirm_scores_the_top_epochs_again_and_keeps_the_one_that_ranks_first(
     tmp_path, monkeypatch
 ):
-    import htssac.confirm as confirm
+    import htssac.evaluation.confirm as confirm
     from htssac.training.epochs import best_key
 
     run = tmp_path / "run"

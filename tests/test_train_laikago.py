@@ -129,7 +129,7 @@ def test_cli_evaluates_the_best_checkpoint(tmp_path):
 
 def test_cli_confirms_among_the_best_epochs_and_evaluates_the_confirmed_one(tmp_path, capsys):
     from htssac.cli import main
-    from htssac.confirm import ranked_epochs
+    from htssac.evaluation import ranked_epochs
 
     cfg = TrainConfig(
         terrain="flat", env_options=ENV_OPTIONS, total_steps=300, steps_per_epoch=100,

@@ -16,7 +16,8 @@ from typing import Any
 import numpy as np
 
 from .checks import positive_int
-from .evaluation import EVAL_STEPS, default_env_factory, parse_terrains, rollout
+from .evaluation import default_env_factory, parse_terrains
+from .rollout import EVAL_STEPS, rollout
 
 
 def caption(frame: np.ndarray, text: str) -> np.ndarray:

@@ -21,7 +21,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -29,16 +28,10 @@ from pathlib import Path
 from typing import Any
 
 from .checks import positive_int
+from .experiments.report import compare_runs
 from .fileio import atomic_write_json, atomic_write_text, check_output_folder
 from .outputs import markdown_table
-from .report import compare_runs
-from .training.run_folder import (
-    CONFIG_FILE,
-    LAYOUT_FILE,
-    REPLAY_FILE,
-    latest_checkpoint,
-    read_state,
-)
+from .training.run_folder import LAYOUT_FILE, REPLAY_FILE, train_or_resume
 
 STAGES = ("collect", "select", "train", "evaluate", "report")
 
@@ -148,29 +141,6 @@ def _mark(run_dir: Path, stage: str, wall: float, **info: Any) -> None:
         _marker(run_dir, stage),
         {"stage": stage, "wall_time_s": wall, "finished_at": time.time(), **info},
     )
-
-
-def train_or_resume(
-    config: Any, run: Path, train_fn: Callable[..., Any], log: Callable[[str], None] | None = None
-) -> str:
-    """Train ``config`` into ``run``: skip a finished run, resume an interrupted one.
-
-    Returns ``"skipped"``, ``"resumed"`` or ``"trained"``.  A folder with a config but no
-    checkpoint yet (killed before the first save) is cleared and trained afresh.
-    """
-    state = read_state(run)
-    if state == "finished":
-        return "skipped"
-    has_ckpt = latest_checkpoint(run).is_file()
-    if run.exists() and (run / CONFIG_FILE).is_file() and has_ckpt:
-        if log:
-            log(f"  resuming {run.name} from its last checkpoint (state {state})")
-        train_fn(config, run, resume=True)
-        return "resumed"
-    if run.exists() and any(run.iterdir()):
-        shutil.rmtree(run)
-    train_fn(config, run, resume=False)
-    return "trained"
 
 
 # --------------------------------------------------------------------------------------

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from htssac.evaluation import MAX_WALKING_FALL_RATE, WALK_SPEED
-from htssac.store import ResultsStore, is_store
+from htssac.experiments.store import ResultsStore, is_store
 from htssac.training.run_folder import CONFIG_FILE, METRICS_FILE
 
 HELP = "compare runs: reward curves (80%% bands), per-terrain tables, X - baseline, does it walk"
@@ -72,7 +72,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from htssac.report import compare_runs
+    from htssac.experiments.report import compare_runs
 
     runs = expand_run_dirs(args.runs)
     compare_runs(runs, args.out, title=args.title, baseline=args.baseline)

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from htssac.confirm import CONFIRM_EPISODES, CONFIRM_TOP, VALIDATION_SEED
-from htssac.evaluation import EVAL_STEPS
+from htssac.evaluation import CONFIRM_EPISODES, CONFIRM_TOP, EVAL_STEPS, VALIDATION_SEED
 
 HELP = "re-score a run's best epochs on validation runs; keep the best on them as confirmed.pt"
 DESCRIPTION = (
@@ -33,7 +32,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from htssac.confirm import confirm_run
+    from htssac.evaluation import confirm_run
 
     confirm_run(
         args.run_dir, top=args.top, episodes=args.episodes, seed=args.seed, steps=args.steps

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from htssac.results import EXPERIMENTS, RESULTS_PAGE
+from htssac.experiments.results import EXPERIMENTS, RESULTS_PAGE
 
 HELP = "write docs/results.md from the results stores (each campaign's report)"
 DESCRIPTION = (
@@ -25,7 +25,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from htssac.results import write_results
+    from htssac.experiments.results import write_results
 
     current = write_results(args.out, args.experiments, check=args.check)
     if args.check:

@@ -5,8 +5,7 @@ from __future__ import annotations
 import argparse
 
 from htssac.choices import CHECKPOINT_CHOICES
-from htssac.confirm import CONFIRM_TOP
-from htssac.evaluation import EVAL_CHECKPOINT, EVAL_EPISODES, EVAL_STEPS
+from htssac.evaluation import CONFIRM_TOP, EVAL_CHECKPOINT, EVAL_EPISODES, EVAL_STEPS
 
 HELP = "method × seed × terrain sweep on Ray (local or cluster), resumable; compare reads it"
 DESCRIPTION = (
@@ -20,7 +19,7 @@ DESCRIPTION = (
     "even on a fresh machine, partial ones are redone, and DIR/report/ is rebuilt from "
     "every stored run; a finished campaign trains nothing and needs no Ray. --campaign "
     "FILE takes the runs, their evaluation and the store from a campaign file "
-    "(docs/experiments/<campaign>/campaign.toml; see htssac.campaign; a group with reuse "
+    "(docs/experiments/<campaign>/campaign.toml; see htssac.experiments.campaign; a group with reuse "
     "takes another campaign's runs of the same settings from its store, never trained "
     "twice), and --max-runs N "
     "trains only the next N runs of it, so that a long campaign is finished a few runs a "
@@ -134,13 +133,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from htssac.sweep import run_sweep
+    from htssac.experiments.sweep import run_sweep
 
     max_runs = getattr(args, "max_runs", None)
     if max_runs is not None and max_runs < 1:
         raise ValueError(f"--max-runs must be at least 1, got {max_runs}")
     if getattr(args, "campaign", None):
-        from htssac.campaign import load_campaign
+        from htssac.experiments.campaign import load_campaign
 
         given = [o for o in _RUN_OPTIONS if getattr(args, o, None)]
         if given:
@@ -185,7 +184,7 @@ def on_gpu(spec):
 
 
 def _plan_from_options(args: argparse.Namespace) -> list:
-    from htssac.sweep import plan_runs
+    from htssac.experiments.sweep import plan_runs
     from htssac.training import TrainConfig
 
     base = TrainConfig.from_toml(args.config) if getattr(args, "config", None) else TrainConfig()

@@ -22,8 +22,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from htssac.evaluation import rollout, walks
 from htssac.layout import HistoryLayout
+from htssac.rollout import rollout, walks
 
 from . import checkpoint as ck
 from .config import TrainConfig
@@ -63,9 +63,9 @@ def curriculum_level(env: Any) -> float:
 
 
 def score_runs(runs: Sequence[Mapping[str, Any]]) -> dict[str, float]:
-    """The :data:`EVAL_KEYS` of some evaluation runs (:meth:`htssac.evaluation.Trace.metrics`
+    """The :data:`EVAL_KEYS` of some evaluation runs (:meth:`htssac.rollout.Trace.metrics`
     rows): mean return, forward speed (m/s over the full planned run), steps survived,
-    fall rate and walk rate (the share of runs that :func:`htssac.evaluation.walks`)."""
+    fall rate and walk rate (the share of runs that :func:`htssac.rollout.walks`)."""
     return {
         "eval_return": float(np.mean([r["return"] for r in runs])),
         "eval_speed": float(np.mean([r["speed"] for r in runs])),

@@ -21,9 +21,10 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import sys
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -326,6 +327,29 @@ def finished_at(state: dict, config: TrainConfig, out_dir: Path) -> bool:
     if read_status(out_dir).get("state") != "finished":  # killed just before saying so
         write_status(out_dir, "finished", step, total)
     return True
+
+
+def train_or_resume(
+    config: Any, run: Path, train_fn: Callable[..., Any], log: Callable[[str], None] | None = None
+) -> str:
+    """Train ``config`` into ``run``: skip a finished run, resume an interrupted one.
+
+    Returns ``"skipped"``, ``"resumed"`` or ``"trained"``.  A folder with a config but no
+    checkpoint yet (killed before the first save) is cleared and trained afresh.
+    """
+    state = read_state(run)
+    if state == "finished":
+        return "skipped"
+    has_ckpt = latest_checkpoint(run).is_file()
+    if run.exists() and (run / CONFIG_FILE).is_file() and has_ckpt:
+        if log:
+            log(f"  resuming {run.name} from its last checkpoint (state {state})")
+        train_fn(config, run, resume=True)
+        return "resumed"
+    if run.exists() and any(run.iterdir()):
+        shutil.rmtree(run)
+    train_fn(config, run, resume=False)
+    return "trained"
 
 
 def save_checkpoint(run_dir: Path, state: dict, buffer: Any = None) -> None:

@@ -20,7 +20,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from htssac.evaluation import default_env_factory, rollout
+from htssac.evaluation import default_env_factory
+from htssac.rollout import rollout
 from htssac.training.policy import load_policy
 
 STEPS, EPISODES = 250, 10

@@ -41,7 +41,7 @@ session (``--max-runs``)::
 Values have their config key's type, as in a config TOML (``batch_size = "64"`` is an
 error).  Unknown keys are refused with the file's name.  A group that ``reuse``s another
 campaign needs a run there of each of its algorithms, terrains and seeds with the same
-settings (:func:`htssac.store.configs_differ`), and the same evaluation.
+settings (:func:`htssac.experiments.store.configs_differ`), and the same evaluation.
 """
 
 from __future__ import annotations
@@ -53,8 +53,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .checks import positive_int
-from .fileio import read_toml
+from htssac.checks import positive_int
+from htssac.fileio import read_toml
+
 from .store import configs_differ
 from .sweep import RunSpec, plan_runs
 
@@ -84,7 +85,7 @@ class Campaign:
 def load_campaign(path: str | os.PathLike[str], cpus_per_run: float | None = None) -> Campaign:
     """Read and plan ``path`` (a campaign TOML, or the store folder holding one).
 
-    Every group is planned with :func:`htssac.sweep.plan_runs`, so a bad algorithm,
+    Every group is planned with :func:`htssac.experiments.sweep.plan_runs`, so a bad algorithm,
     layout or setting is refused here, before anything trains.
     """
     return _load(Path(path), cpus_per_run, ())
@@ -102,7 +103,7 @@ def _load(path: Path, cpus_per_run: float | None, chain: tuple[Path, ...]) -> Ca
     if not isinstance(groups, list) or not groups:
         raise ValueError(f"{path}: a campaign needs at least one [[group]] of runs")
 
-    from .training import TrainConfig
+    from htssac.training import TrainConfig
 
     here = path.parent
     base = TrainConfig.from_toml(_relative(here, data["config"])) if "config" in data else None
@@ -118,7 +119,7 @@ def _load(path: Path, cpus_per_run: float | None, chain: tuple[Path, ...]) -> Ca
             'evaluated; add e.g. eval_terrains = "all"'
         )
     if "eval_terrains" in data:
-        from .evaluation import evaluation_settings
+        from htssac.evaluation import evaluation_settings
 
         keys = ("terrains", "steps", "episodes", "checkpoint")
         try:
@@ -164,7 +165,7 @@ def _load(path: Path, cpus_per_run: float | None, chain: tuple[Path, ...]) -> Ca
         raise ValueError(f"{path}: two groups plan the same run(s) {twice}; give one a tag")
     baseline = data.get("report_baseline")
     if baseline is not None:
-        from .report import group_label
+        from .report.runs import group_label
 
         labels = sorted({group_label(s.algo, s.tag) for s in specs})
         if baseline not in labels:

@@ -39,8 +39,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from .fileio import atomic_write_json
-from .training.run_folder import (
+from htssac.fileio import atomic_write_json
+from htssac.training.run_folder import (
     CONFIG_FILE,
     EVAL_DIR,
     EVAL_FILE,
@@ -273,7 +273,7 @@ def evaluation_differs(run_dir: str | os.PathLike[str], evaluate: Mapping[str, A
         done = json.loads(eval_file.read_text())
     except (OSError, ValueError):
         return [f"evaluation ({eval_file.name} unreadable)"]
-    from .evaluation import evaluation_settings
+    from htssac.evaluation import evaluation_settings
 
     wanted = evaluation_settings(**evaluate)
     done["checkpoint"] = evaluated_checkpoint(done)

@@ -22,8 +22,8 @@ from pathlib import Path
 from typing import Any
 
 from htssac.checks import integer, positive_int
-from htssac.evaluation import EVAL_STEPS, EnvFactory, default_env_factory, rollout
 from htssac.fileio import atomic_write_bytes, atomic_write_json
+from htssac.rollout import EVAL_STEPS, rollout
 from htssac.training.run_folder import (
     CHECKPOINT_DIR,
     CONFIRM_FILE,
@@ -34,6 +34,8 @@ from htssac.training.run_folder import (
     in_use,
     kept_epoch_steps,
 )
+
+from .settings import EnvFactory, default_env_factory
 
 CONFIRM_TOP = 5
 """Epochs scored again by default: the first five by ``best_key``."""
@@ -61,8 +63,7 @@ def confirm_run(
     ``env_factory(terrain, render)`` makes the environment (default: the policy's own,
     :func:`htssac.evaluation.default_env_factory`).
     """
-    from htssac.training.epochs import best_key, score_runs
-    from htssac.training.policy import load_epoch_policy
+    from htssac.training.epochs import best_key  # loads torch: only when confirming
 
     run = Path(run_dir)
     top = positive_int("top", top)
@@ -75,17 +76,7 @@ def confirm_run(
     t_start = time.perf_counter()
     scored = []
     for rank, row in enumerate(candidates, 1):
-        policy = load_epoch_policy(run, row["step"])
-        factory = env_factory or default_env_factory(policy, steps)
-        terrain = policy.config.terrain
-        runs = []
-        for ep in range(episodes):
-            env = factory(terrain, False)
-            try:
-                runs.append(rollout(env, policy, steps, terrain, ep, seed + ep).metrics())
-            finally:
-                env.close()
-        score = score_runs(runs)
+        terrain, score = _validate_epoch(run, row["step"], episodes, seed, steps, env_factory)
         scored.append(
             {
                 "step": row["step"],
@@ -123,6 +114,32 @@ def confirm_run(
             f"{chosen['rank_in_training']} in training) -> {confirmed}"
         )
     return result
+
+
+def _validate_epoch(
+    run: Path,
+    step: int,
+    episodes: int,
+    seed: int,
+    steps: int,
+    env_factory: EnvFactory | None,
+) -> tuple[str, dict[str, float]]:
+    """``(terrain, score)``: the kept policy of the epoch at ``step`` on ``episodes``
+    validation runs on its training terrain, scored as training scores its epochs."""
+    from htssac.training.epochs import score_runs  # loads torch: only when confirming
+    from htssac.training.policy import load_epoch_policy
+
+    policy = load_epoch_policy(run, step)
+    factory = env_factory or default_env_factory(policy, steps)
+    terrain = policy.config.terrain
+    runs = []
+    for ep in range(episodes):
+        env = factory(terrain, False)
+        try:
+            runs.append(rollout(env, policy, steps, terrain, ep, seed + ep).metrics())
+        finally:
+            env.close()
+    return terrain, score_runs(runs)
 
 
 def ranked_epochs(run_dir: str | os.PathLike[str]) -> list[dict[str, Any]]:

@@ -15,8 +15,9 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from .choices import TERRAIN_NAMES
-from .fileio import atomic_write_text
+from htssac.choices import TERRAIN_NAMES
+from htssac.fileio import atomic_write_text
+
 from .store import REPORT_DIR
 
 REPORT_FILE = "report.json"

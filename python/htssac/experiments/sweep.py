@@ -18,14 +18,14 @@ the cluster's workers need ``htssac`` importable).  The log says which it did.
 * ``sweep.json`` / ``sweep.md`` list every run and its outcome, updated as runs end.
 * ``dry_run`` makes every one of these decisions and acts on none: it returns the plan
   (and logs it as a table) without training, starting Ray, or writing or removing a file.
-* With a results store (``store``, :mod:`htssac.store`), each finished run's small results
+* With a results store (``store``, :mod:`htssac.experiments.store`), each finished run's small results
   are published to ``STORE/runs/<run>/``; a run already done there is skipped even when
   ``OUT`` is empty (another machine, another day), a partial one is redone, and the
   store's report (``STORE/report/``) is rebuilt from every run it holds.  A finished
   campaign needs neither training nor Ray.
 * A run that reuses another campaign's (``RunSpec.reuse``: the same settings and
   evaluation) is never trained here: it is adopted from that store once done there
-  (``"adopted"``, checked by :meth:`htssac.store.ResultsStore.adopt`), and until then it
+  (``"adopted"``, checked by :meth:`htssac.experiments.store.ResultsStore.adopt`), and until then it
   is ``"waiting"``.
 """
 
@@ -34,20 +34,17 @@ from __future__ import annotations
 import fnmatch
 import os
 import shutil
-import sys
 import time
 import traceback
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .fileio import atomic_write_json, atomic_write_text
-from .outputs import markdown_table
-from .store import ResultsStore, evaluation_differs, settings_differ
-from .training.run_folder import (
-    COMMAND_VARIABLE,
+from htssac.fileio import atomic_write_json, atomic_write_text
+from htssac.outputs import markdown_table
+from htssac.training.run_folder import (
     EVAL_DIR,
     RUN_SPEC_FILE,
     STATUS_FILE,
@@ -55,7 +52,11 @@ from .training.run_folder import (
     read_state,
     read_status,
     run_state,
+    train_or_resume,
 )
+
+from .cluster import ray_in_use, start_ray
+from .store import ResultsStore, evaluation_differs, settings_differ
 
 
 @dataclass(frozen=True)
@@ -230,10 +231,8 @@ def execute_run(
     ``evaluate`` (:func:`htssac.evaluation.evaluation_settings`, e.g.
     ``{"terrains": ["flat"], "steps": 1000, "episodes": 1, "checkpoint": "latest"}``) evaluates the trained run into ``eval/``
     unless an evaluation is there already; the ``"confirmed"`` checkpoint is chosen first
-    (:func:`htssac.confirm.confirm_run`: its defaults, runs of the evaluation's steps).
+    (:func:`htssac.evaluation.confirm_run`: its defaults, runs of the evaluation's steps).
     """
-    from .pipeline import train_or_resume
-
     run = Path(run_dir)
     t0 = time.time()
     if train_fn is None:
@@ -254,13 +253,13 @@ def execute_run(
         (run / "error.txt").unlink()
     result: dict[str, Any] = {"outcome": how}
     if evaluate and not (run / EVAL_DIR / "summary.csv").is_file():
-        from .evaluation import evaluate_run
+        from htssac.evaluation import evaluate_run
 
         try:
             if evaluate.get("checkpoint") == "confirmed":
-                from .confirm import confirm_run
+                from htssac.evaluation import confirm_run
 
-                # htssac.confirm's validation, its runs as long as the evaluation's
+                # htssac.evaluation.confirm's validation, its runs as long as the evaluation's
                 confirm_run(run, steps=evaluate["steps"], log=None)
             res = evaluate_run(run, log=None, **dict(evaluate))
             result["speed_all_terrains"] = res["speed_all_terrains"]
@@ -292,10 +291,6 @@ def _adopt(
     return {"outcome": "adopted", "wall_time_s": 0.0}
 
 
-def _package_path() -> str:
-    return str(Path(__file__).resolve().parent.parent)
-
-
 def run_sweep(
     out_dir: str | os.PathLike[str],
     specs: Sequence[RunSpec],
@@ -324,7 +319,7 @@ def run_sweep(
     there.  Run folders must be on storage that the driver and the workers share.
     ``store``: a results store (see the module doc); its report is rebuilt at the end,
     comparing each method with ``report_baseline`` (a method's label, see
-    :func:`htssac.report.compare_runs`) once the store holds a run of it.
+    :func:`htssac.experiments.report.compare_runs`) once the store holds a run of it.
     ``max_runs``: train at most this many of the runs still to do, in plan order (the
     others are ``"later"``: the next call takes them).
     ``only``: run-name patterns (shell wildcards, e.g. ``"ppo-*"``); only the runs still to
@@ -335,25 +330,8 @@ def run_sweep(
     and log it as a table; nothing is trained, written or removed, and Ray is not started.
     A stored or finished run trained with other settings is refused all the same.
     """
-    if max_runs is not None and (isinstance(max_runs, bool) or int(max_runs) < 1):
-        raise ValueError(f"max_runs must be at least 1, got {max_runs}")
-    if num_cpus is not None and (isinstance(num_cpus, bool) or int(num_cpus) < 1):
-        raise ValueError(f"num_cpus must be at least 1, got {num_cpus}")
-    if not cpus_per_run > 0 or not gpus_per_run >= 0:
-        raise ValueError(
-            f"need cpus_per_run > 0 and gpus_per_run >= 0, got {cpus_per_run}, {gpus_per_run}"
-        )
-    if evaluate:
-        from .evaluation import evaluation_settings
-
-        evaluate = evaluation_settings(**evaluate)
-        if evaluate["checkpoint"] == "confirmed":
-            unkept = [s.name for s in specs if not getattr(s.config, "keep_epochs", False)]
-            if unkept:
-                raise ValueError(
-                    "evaluating the confirmed checkpoint needs every run trained with "
-                    f"keep_epochs = true; not so for {', '.join(unkept)}"
-                )
+    _check_resources(max_runs, num_cpus, cpus_per_run, gpus_per_run)
+    evaluate = _checked_evaluation(evaluate, specs)
     names = [s.name for s in specs]
     if len(set(names)) != len(names):
         raise ValueError("two runs of the sweep share a folder name")
@@ -362,216 +340,251 @@ def run_sweep(
         store = ResultsStore(store)
     if store is None and any(spec.reuse for spec in specs):
         raise ValueError("a run that reuses another campaign's needs a results store")
-    out = Path(out_dir)
+    sweep = _Sweep(Path(out_dir), specs, store, evaluate, dry_run, log)
+    sweep.check_stored()  # every stored run is checked before anything trains
+    if not dry_run:
+        sweep.out.mkdir(parents=True, exist_ok=True)
+    todo, later = _split_todo(sweep.plan(), chosen, max_runs)
+    for spec in later:
+        sweep.results[spec.name] = {"outcome": "later"}
+    sweep.say(_plan_line(len(specs), todo, later, sweep.results))
+    if dry_run:
+        for spec in todo:
+            sweep.results[spec.name] = {"outcome": "to run"}
+        plan = _summary(sweep.out, specs, sweep.results)
+        columns = [c for c in _SUMMARY_COLUMNS if c not in ("wall_time_s", "error")]
+        sweep.say(markdown_table(plan["runs"], columns))
+        return plan
+    _write_summary(sweep.out, specs, sweep.results)
+    t0 = time.time()
+    if todo:
+        ray, started_here = start_ray(address, ship_code, num_cpus, cpus_per_run, gpus_per_run)
+        sweep.say(ray_in_use(ray, address, started_here))
+        try:
+            task = ray.remote(execute_run).options(
+                num_cpus=cpus_per_run, num_gpus=gpus_per_run, max_retries=0
+            )
+            sweep.train(ray, task, todo, train_fn)
+        finally:
+            if started_here:
+                ray.shutdown()
+    summary = _write_summary(sweep.out, specs, sweep.results, wall=time.time() - t0)
+    sweep.report(report_baseline)
+    sweep.say(
+        "sweep done: "
+        + ", ".join(f"{v} {k}" for k, v in summary["counts"].items())
+        + f"; see {sweep.out / 'sweep.md'}"
+    )
+    return summary
 
-    def say(msg: str) -> None:
-        if log:
-            log(msg)
 
-    def finished_in(run: Path) -> bool:
-        return read_state(run) == "finished" and (
-            not evaluate or (run / EVAL_DIR / "summary.csv").is_file()
+def _check_resources(
+    max_runs: int | None, num_cpus: int | None, cpus_per_run: float, gpus_per_run: float
+) -> None:
+    """Refuse run counts and resources a sweep cannot use, before anything else."""
+    if max_runs is not None and (isinstance(max_runs, bool) or int(max_runs) < 1):
+        raise ValueError(f"max_runs must be at least 1, got {max_runs}")
+    if num_cpus is not None and (isinstance(num_cpus, bool) or int(num_cpus) < 1):
+        raise ValueError(f"num_cpus must be at least 1, got {num_cpus}")
+    if not cpus_per_run > 0 or not gpus_per_run >= 0:
+        raise ValueError(
+            f"need cpus_per_run > 0 and gpus_per_run >= 0, got {cpus_per_run}, {gpus_per_run}"
         )
 
-    def keep(spec: RunSpec) -> None:
-        """Name the finished run (run.json) and publish it to the store."""
-        run = out / spec.name
-        atomic_write_json(run / RUN_SPEC_FILE, spec.describe())
-        if store is None:
-            return
-        if finished_in(run):
-            store.publish(spec.name, run)
-        else:
-            say(f"  {spec.name}: its evaluation is missing, so it is not stored")
 
-    results: dict[str, dict[str, Any]] = {}
-    todo: list[RunSpec] = []
-    for spec in specs:  # every stored run is checked before anything trains
-        if store is None:
-            continue
-        state = store.state(spec.name, evaluated=bool(evaluate))
-        if state == "done":
-            store.check_matches(spec.name, spec.config, evaluate)
-            results[spec.name] = {"outcome": "stored", "wall_time_s": 0.0}
-            continue
-        if state == "partial":
-            say(f"  {spec.name}: the store holds a partial copy; it is redone")
-            if not dry_run:
-                store.discard(spec.name)
-        if spec.reuse is not None:
-            results[spec.name] = _adopt(store, spec, evaluate, dry_run, say)
-    if not dry_run:
-        out.mkdir(parents=True, exist_ok=True)
-    for spec in specs:
-        if spec.name in results:
-            continue
-        run = out / spec.name
-        if in_use(run):  # training it too would only fail on the lock
-            say(f"  {spec.name}: another process is training it; left alone")
-            results[spec.name] = {"outcome": "in use"}
-            continue
-        if read_state(run) == "finished":
-            differ = settings_differ(run, spec.config)
-            if differ:  # never report (or store) a run of another budget under this name
-                raise ValueError(
-                    f"run {run} was trained with other settings ({', '.join(differ)}) "
-                    "than this sweep asks; use another --out or remove that run"
-                )
-            if finished_in(run) and evaluate and evaluation_differs(run, evaluate):
-                say(f"  {spec.name}: evaluated otherwise than this sweep asks; evaluated again")
-                if dry_run:
-                    todo.append(spec)
-                    continue
-                shutil.rmtree(run / EVAL_DIR)  # the training is kept (execute_run skips it)
-        if finished_in(run):
-            if not dry_run:
-                keep(spec)
-            results[spec.name] = {"outcome": "skipped", "wall_time_s": 0.0}
-        else:
-            todo.append(spec)
+def _checked_evaluation(
+    evaluate: Mapping[str, Any] | None, specs: Sequence[RunSpec]
+) -> Mapping[str, Any] | None:
+    """The sweep's evaluation settings, complete (:func:`htssac.evaluation.evaluation_settings`);
+    the confirmed checkpoint needs every run to keep its epochs' policies."""
+    if not evaluate:
+        return evaluate
+    from htssac.evaluation import evaluation_settings
+
+    evaluate = evaluation_settings(**evaluate)
+    if evaluate["checkpoint"] == "confirmed":
+        unkept = [s.name for s in specs if not getattr(s.config, "keep_epochs", False)]
+        if unkept:
+            raise ValueError(
+                "evaluating the confirmed checkpoint needs every run trained with "
+                f"keep_epochs = true; not so for {', '.join(unkept)}"
+            )
+    return evaluate
+
+
+def _split_todo(
+    todo: list[RunSpec], chosen: set[str], max_runs: int | None
+) -> tuple[list[RunSpec], list[RunSpec]]:
+    """(the runs to train now, those left for a later call): the ``chosen`` ones, at most
+    ``max_runs`` of them in plan order."""
     later = [spec for spec in todo if spec.name not in chosen]
     todo = [spec for spec in todo if spec.name in chosen]
     if max_runs is not None:
         later += todo[max_runs:]
         todo = todo[:max_runs]
-    for spec in later:
-        results[spec.name] = {"outcome": "later"}
+    return todo, later
+
+
+def _plan_line(
+    n_runs: int,
+    todo: Sequence[RunSpec],
+    later: Sequence[RunSpec],
+    results: Mapping[str, Mapping[str, Any]],
+) -> str:
+    """The log's line on what the sweep found and what it will train."""
     busy = sum(res["outcome"] == "in use" for res in results.values())
     waiting = sum(res["outcome"] == "waiting" for res in results.values())
-    say(
-        f"sweep: {len(specs)} run(s), {len(specs) - len(todo) - len(later) - busy - waiting} "
+    return (
+        f"sweep: {n_runs} run(s), {n_runs - len(todo) - len(later) - busy - waiting} "
         f"finished already, {len(todo)} to run"
         + (f", {busy} in use by another process" if busy else "")
         + (f", {waiting} waiting for another campaign" if waiting else "")
         + (f", {len(later)} left for a later call" if later else "")
     )
-    if dry_run:
+
+
+@dataclass
+class _Sweep:
+    """One call of :func:`run_sweep`: its run folders, store and evaluation, and the
+    outcome of each run so far (``results``, by run name)."""
+
+    out: Path
+    specs: Sequence[RunSpec]
+    store: ResultsStore | None
+    evaluate: Mapping[str, Any] | None
+    dry_run: bool
+    log: Callable[[str], None] | None
+    results: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    def say(self, msg: str) -> None:
+        """Log ``msg`` (unless the sweep is silent)."""
+        if self.log:
+            self.log(msg)
+
+    def finished_in(self, run: Path) -> bool:
+        """Whether ``run`` is finished, and evaluated where the sweep evaluates."""
+        return read_state(run) == "finished" and (
+            not self.evaluate or (run / EVAL_DIR / "summary.csv").is_file()
+        )
+
+    def keep(self, spec: RunSpec) -> None:
+        """Name the finished run (run.json) and publish it to the store."""
+        run = self.out / spec.name
+        atomic_write_json(run / RUN_SPEC_FILE, spec.describe())
+        if self.store is None:
+            return
+        if self.finished_in(run):
+            self.store.publish(spec.name, run)
+        else:
+            self.say(f"  {spec.name}: its evaluation is missing, so it is not stored")
+
+    def check_stored(self) -> None:
+        """The runs the store holds done (``"stored"``) or that are adopted from another
+        store; a partial copy is discarded, to be redone."""
+        if self.store is None:
+            return
+        for spec in self.specs:
+            state = self.store.state(spec.name, evaluated=bool(self.evaluate))
+            if state == "done":
+                self.store.check_matches(spec.name, spec.config, self.evaluate)
+                self.results[spec.name] = {"outcome": "stored", "wall_time_s": 0.0}
+                continue
+            if state == "partial":
+                self.say(f"  {spec.name}: the store holds a partial copy; it is redone")
+                if not self.dry_run:
+                    self.store.discard(spec.name)
+            if spec.reuse is not None:
+                self.results[spec.name] = _adopt(
+                    self.store, spec, self.evaluate, self.dry_run, self.say
+                )
+
+    def plan(self) -> list[RunSpec]:
+        """The runs still to train; the others (in use, or finished in ``out``: kept and
+        ``"skipped"``) get their outcome.  A finished run of other settings is refused."""
+        todo = []
+        for spec in self.specs:
+            if spec.name in self.results:
+                continue
+            run = self.out / spec.name
+            if in_use(run):  # training it too would only fail on the lock
+                self.say(f"  {spec.name}: another process is training it; left alone")
+                self.results[spec.name] = {"outcome": "in use"}
+                continue
+            if read_state(run) == "finished":
+                differ = settings_differ(run, spec.config)
+                if differ:  # never report (or store) a run of another budget under this name
+                    raise ValueError(
+                        f"run {run} was trained with other settings ({', '.join(differ)}) "
+                        "than this sweep asks; use another --out or remove that run"
+                    )
+                evaluate = self.evaluate
+                if self.finished_in(run) and evaluate and evaluation_differs(run, evaluate):
+                    self.say(
+                        f"  {spec.name}: evaluated otherwise than this sweep asks; evaluated again"
+                    )
+                    if self.dry_run:
+                        todo.append(spec)
+                        continue
+                    shutil.rmtree(run / EVAL_DIR)  # the training is kept (execute_run skips it)
+            if self.finished_in(run):
+                if not self.dry_run:
+                    self.keep(spec)
+                self.results[spec.name] = {"outcome": "skipped", "wall_time_s": 0.0}
+            else:
+                todo.append(spec)
+        return todo
+
+    def train(
+        self, ray: Any, task: Any, todo: Sequence[RunSpec], train_fn: Callable[..., Any] | None
+    ) -> None:
+        """Submit ``todo`` as Ray ``task``s and record each outcome as it ends (keeping
+        the runs that did not fail), the summary rewritten after each."""
+        pending = {
+            task.remote(
+                spec.config, str((self.out / spec.name).resolve()), train_fn, self.evaluate
+            ): spec
+            for spec in todo
+        }
         for spec in todo:
-            results[spec.name] = {"outcome": "to run"}
-        plan = _summary(out, specs, results)
-        columns = [c for c in _SUMMARY_COLUMNS if c not in ("wall_time_s", "error")]
-        say(markdown_table(plan["runs"], columns))
-        return plan
-    _write_summary(out, specs, results)
-    t0 = time.time()
-    if todo:
-        ray, started_here = _start_ray(address, ship_code, num_cpus, cpus_per_run, gpus_per_run)
-        say(_ray_in_use(ray, address, started_here))
-        try:
-            task = ray.remote(execute_run).options(
-                num_cpus=cpus_per_run, num_gpus=gpus_per_run, max_retries=0
-            )
-            pending = {
-                task.remote(spec.config, str((out / spec.name).resolve()), train_fn, evaluate): spec
-                for spec in todo
-            }
-            for spec in todo:
-                say(f"  submitted {spec.name}")
-            while pending:
-                done, _ = ray.wait(list(pending), num_returns=1)
-                ref = done[0]
-                spec = pending.pop(ref)
-                try:
-                    res = ray.get(ref)
-                except Exception as exc:  # worker died, task cancelled, ...
-                    error = f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
-                    mark_failed(out / spec.name, error, str(exc))
-                    res = {"outcome": "failed", "error": error}
-                if res["outcome"] != "failed":
-                    keep(spec)
-                results[spec.name] = res
-                extra = f": {res.get('error')}" if res["outcome"] == "failed" else ""
-                say(f"  {spec.name}: {res['outcome']}{extra} ({len(pending)} left)")
-                _write_summary(out, specs, results)
-        finally:
-            if started_here:
-                ray.shutdown()
-    summary = _write_summary(out, specs, results, wall=time.time() - t0)
-    stored = store.run_dirs() if store is not None else []
-    if stored:
+            self.say(f"  submitted {spec.name}")
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            ref = done[0]
+            spec = pending.pop(ref)
+            try:
+                res = ray.get(ref)
+            except Exception as exc:  # worker died, task cancelled, ...
+                error = f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+                mark_failed(self.out / spec.name, error, str(exc))
+                res = {"outcome": "failed", "error": error}
+            if res["outcome"] != "failed":
+                self.keep(spec)
+            self.results[spec.name] = res
+            extra = f": {res.get('error')}" if res["outcome"] == "failed" else ""
+            self.say(f"  {spec.name}: {res['outcome']}{extra} ({len(pending)} left)")
+            _write_summary(self.out, self.specs, self.results)
+
+    def report(self, baseline: str | None) -> None:
+        """Rebuild the store's report from every run it holds, against ``baseline`` once
+        the store holds a run of it."""
+        stored = self.store.run_dirs() if self.store is not None else []
+        if not stored:
+            return
         from .report import compare_runs, read_run
 
-        if report_baseline not in {read_run(p).label for p in stored}:
-            if report_baseline is not None:
-                say(f"store: no run of the report's baseline {report_baseline!r} yet")
-            report_baseline = None
+        if baseline not in {read_run(p).label for p in stored}:
+            if baseline is not None:
+                self.say(f"store: no run of the report's baseline {baseline!r} yet")
+            baseline = None
         compare_runs(
             stored,
-            store.report_dir,
-            title=f"htssac: {store.root.name}",
-            baseline=report_baseline,
+            self.store.report_dir,
+            title=f"htssac: {self.store.root.name}",
+            baseline=baseline,
         )
-        say(f"store: {len(stored)} run(s) in {store.runs_dir}; report {store.report_dir}")
-    counts = summary["counts"]
-    say(
-        "sweep done: "
-        + ", ".join(f"{v} {k}" for k, v in counts.items())
-        + f"; see {out / 'sweep.md'}"
-    )
-    return summary
-
-
-def _start_ray(
-    address: str | None,
-    ship_code: bool,
-    num_cpus: int | None,
-    cpus_per_run: float,
-    gpus_per_run: float,
-) -> tuple[Any, bool]:
-    """Ray, joined to ``address`` or a new local one of its own: ``(ray, started_here)``."""
-    try:
-        import ray
-    except ModuleNotFoundError:
-        raise ValueError(
-            "htssac sweep needs Ray, an optional extra: pip install 'htssac[sweep]'"
-        ) from None
-    if ray.is_initialized():
-        return ray, False
-    if address:
-        runtime_env = {"py_modules": [str(Path(__file__).resolve().parent)]}
-        try:
-            ray.init(
-                address=address,
-                log_to_driver=False,
-                runtime_env=runtime_env if ship_code else None,
-            )
-        except Exception as exc:  # Ray raises many types for a bad address
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-            raise ValueError(
-                f"cannot join the Ray cluster at {address!r}: {type(exc).__name__}"
-                + (f": {first}" if first else "")
-            ) from exc
-        return ray, True
-    # local workers inherit the driver's environment: make htssac importable
-    path = os.environ.get("PYTHONPATH", "")
-    if _package_path() not in path.split(os.pathsep):
-        os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (_package_path(), path) if p)
-    os.environ.setdefault("OMP_NUM_THREADS", str(max(1, int(cpus_per_run))))
-    # the workers' evaluations record the sweep's command, not their own (provenance)
-    os.environ.setdefault(
-        COMMAND_VARIABLE, " ".join([os.path.basename(sys.argv[0]), *sys.argv[1:]])
-    )
-    ray.init(
-        address="local",  # our own, also where a cluster already runs on this machine
-        num_cpus=num_cpus or os.cpu_count() or 1,
-        num_gpus=None if gpus_per_run else 0,
-        include_dashboard=False,
-        log_to_driver=False,
-        logging_level="ERROR",
-    )
-    return ray, True
-
-
-def _ray_in_use(ray: Any, address: str | None, started_here: bool) -> str:
-    """One line for the log: which Ray the runs go to, and its CPUs."""
-    cpus = ray.cluster_resources().get("CPU", 0)
-    if not started_here:
-        return f"ray: the Ray this process had already started ({cpus:g} CPUs)"
-    if address:
-        return f"ray: joined the cluster at {address!r} ({cpus:g} CPUs)"
-    return (
-        f"ray: started a local Ray of its own ({cpus:g} CPUs; --address auto joins a running one)"
-    )
+        self.say(
+            f"store: {len(stored)} run(s) in {self.store.runs_dir}; report {self.store.report_dir}"
+        )
 
 
 _SUMMARY_COLUMNS = ("run", "algo", "tag", "terrain", "seed", "outcome", "state", "step",
