@@ -14,7 +14,8 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from htssac import _knnmi, knnmi
-from htssac import selection as S
+from htssac.knnmi import selection as S
+from htssac.knnmi.grid import grid_tag, parse_grid
 from htssac.layout import HistoryLayout
 
 
@@ -27,7 +28,7 @@ def _knnmi_select():
 
 
 def fake_select(X, r, names=None, episode=None, max_delay=10, thresholds=None, **_):
-    """A stand-in for knnmi.select: |correlation|-based tables, decided by S.decide."""
+    """A stand-in for knnmi.select: |correlation|-based tables, decided by knnmi.decide."""
     X = np.asarray(X, float)
     r = np.asarray(r, float)
     d = X.shape[1]
@@ -53,8 +54,8 @@ def fake_select(X, r, names=None, episode=None, max_delay=10, thresholds=None, *
             dm[lag, i] = dep(X[: len(r) - lag, i][ok], r[lag:][ok])
     red = np.array([[dep(X[:, i], X[:, j]) for j in range(d)] for i in range(d)])
     th = dict(thresholds or dict(theta_a=0.1, theta_b=0.0, theta_c=0.1, theta_d=1.0))
-    tables = S.SelectionTables(tuple(names), rel, cr, dm, red, names[ref])
-    dec = S.decide(tables, th)
+    tables = knnmi.SelectionTables(tuple(names), rel, cr, dm, red, names[ref])
+    dec = knnmi.decide(tables, th)
     return knnmi.Selection(
         channel_names=names,
         history_lengths=dec.history_lengths,
@@ -121,8 +122,8 @@ def reference_rule(names, relevance, change_rate, delay_mi, redundancy, referenc
     }
 
 
-def oracle(tables: S.SelectionTables, th) -> S.Decision:
-    """:func:`reference_rule` on ``tables``, named like :func:`S.decide`'s result."""
+def oracle(tables: knnmi.SelectionTables, th) -> knnmi.Decision:
+    """:func:`reference_rule` on ``tables``, named like :func:`knnmi.decide`'s result."""
     names = list(tables.channel_names)
     raw = reference_rule(
         names,
@@ -139,7 +140,7 @@ def oracle(tables: S.SelectionTables, th) -> S.Decision:
         return [n for n, f in zip(names, flags, strict=True) if f]
 
     red = raw["redundant_with"]
-    return S.Decision(
+    return knnmi.Decision(
         history_lengths=dict(zip(names, raw["history_lengths"], strict=True)),
         key_channels=having(raw["key"]),
         dropped_channels=having([w is not None for w in red]),
@@ -151,11 +152,11 @@ def oracle(tables: S.SelectionTables, th) -> S.Decision:
 
 
 def assert_rule_reproduces(selection_json: Path) -> None:
-    """The written selection is its tables decided by S.decide under its own thresholds,
+    """The written selection is its tables decided by knnmi.decide under its own thresholds,
     and the oracle decides them the same way."""
     sel = knnmi.Selection.from_json(selection_json)
-    tables = S.SelectionTables.from_selection(sel)
-    dec = S.decide(tables, sel.thresholds)
+    tables = knnmi.SelectionTables.from_selection(sel)
+    dec = knnmi.decide(tables, sel.thresholds)
     assert dec.history_lengths == sel.history_lengths
     assert dec.key_channels == sel.key_channels
     assert dec.dropped_channels == sel.dropped_channels
@@ -205,23 +206,23 @@ def test_decide_rule_by_hand():
     dm[:, 3] = [0.3, 0.3, 0.0, 0.0, 0.0, 0.0]  # redundant with a
     red = np.full((4, 4), 0.1)
     red[0, 3] = red[3, 0] = 0.9
-    tables = S.SelectionTables(names, rel, cr, dm, red, "a")
+    tables = knnmi.SelectionTables(names, rel, cr, dm, red, "a")
     th = dict(theta_a=0.2, theta_b=0.1, theta_c=0.3, theta_d=0.8)
-    dec = S.decide(tables, th)
+    dec = knnmi.decide(tables, th)
     assert dec.history_lengths == {"a": 3, "b": 1, "c": 5, "d": 0}
     assert dec.dropped_channels == ["d"]
     assert dec.redundant_with == {"d": "a"}
     assert dec.key_channels == ["a", "b"]  # c fails (a) and (b)
     assert dec.width == 9
     assert (dec.relevant, dec.related, dec.delayed) == (["a", "b", "d"], ["a", "b"], list(names))
-    assert S.apply_thresholds(tables, th) == dec.history_lengths
+    assert knnmi.apply_thresholds(tables, th) == dec.history_lengths
     assert oracle(tables, th) == dec  # the oracle gets the hand-computed answer too
     # a lower θ_c lengthens histories, a higher θ_d keeps d
-    assert S.decide(tables, {**th, "theta_c": 0.05}).history_lengths["b"] == 2
-    assert S.decide(tables, {**th, "theta_d": 0.95}).history_lengths["d"] == 2
+    assert knnmi.decide(tables, {**th, "theta_c": 0.05}).history_lengths["b"] == 2
+    assert knnmi.decide(tables, {**th, "theta_d": 0.95}).history_lengths["d"] == 2
     # tiers round lengths up (the last tier caps them)
-    tiered = S.SelectionTables(names, rel, cr, dm, red, "a", tiers=(1, 4))
-    assert S.decide(tiered, th).history_lengths == {"a": 4, "b": 1, "c": 4, "d": 0}
+    tiered = knnmi.SelectionTables(names, rel, cr, dm, red, "a", tiers=(1, 4))
+    assert knnmi.decide(tiered, th).history_lengths == {"a": 4, "b": 1, "c": 4, "d": 0}
     assert oracle(tiered, th).history_lengths == {"a": 4, "b": 1, "c": 4, "d": 0}
 
 
@@ -247,26 +248,26 @@ def test_decide_agrees_with_the_reference_rule(data) -> None:
     if data.draw(st.booleans()):
         np.fill_diagonal(red, np.nan)
     ref = data.draw(st.integers(0, d - 1), label="reference")
-    th = {k: data.draw(THRESHOLD_VALUES, label=k) for k in S.THRESHOLD_KEYS}
+    th = {k: data.draw(THRESHOLD_VALUES, label=k) for k in knnmi.THRESHOLD_KEYS}
     tiers = data.draw(
         st.none() | st.lists(st.integers(1, 6), min_size=1, max_size=3, unique=True).map(sorted)
     )
     got = _knnmi.decide(rel, cr, dm, red, ref, tuple(th.values()), tiers)
     names = [f"c{i}" for i in range(d)]
     assert got == reference_rule(names, rel, cr, dm, red, names[ref], th, tiers)
-    tables = S.SelectionTables(
+    tables = knnmi.SelectionTables(
         tuple(names), rel, cr, dm, red, names[ref], None if tiers is None else tuple(tiers)
     )
-    assert S.decide(tables, th) == oracle(tables, th)
+    assert knnmi.decide(tables, th) == oracle(tables, th)
 
 
 def test_parse_grid():
-    g = S.parse_grid("theta_c=0.1,0.2;d=0.5")
+    g = parse_grid("theta_c=0.1,0.2;d=0.5")
     assert g == {"theta_c": [0.1, 0.2], "theta_d": [0.5]}
     with pytest.raises(ValueError):
-        S.parse_grid("theta_x=1")
+        parse_grid("theta_x=1")
     with pytest.raises(ValueError):
-        S.parse_grid("theta_c")
+        parse_grid("theta_c")
 
 
 @pytest.mark.parametrize(
@@ -300,10 +301,10 @@ def test_bad_selection_settings_are_refused_before_any_work(tmp_path, kwargs, ma
 
 def test_load_replay_errors(tmp_path):
     with pytest.raises(FileNotFoundError):
-        S.load_replay(tmp_path / "missing.npz")
+        knnmi.load_replay(tmp_path / "missing.npz")
     np.savez(tmp_path / "bad.npz", obs=np.zeros((20, 3)))
     with pytest.raises(ValueError, match="rew"):
-        S.load_replay(tmp_path / "bad.npz")
+        knnmi.load_replay(tmp_path / "bad.npz")
 
 
 def test_a_selection_that_knnmi_refuses_leaves_no_folder(tmp_path):
@@ -360,19 +361,19 @@ def test_run_selection_report(tmp_path, select_fn):
     assert "dup" in layout.dropped_channels or "current" in layout.dropped_channels
 
     # grid rows: width = sum of the rule's lengths for that setting
-    tables = S.SelectionTables.from_mapping(sel_json)
+    tables = knnmi.SelectionTables.from_mapping(sel_json)
     with (out / "threshold_grid.csv").open() as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == 6
     for row in rows:
-        setting = {k: float(row[k]) for k in S.THRESHOLD_KEYS}
-        lengths = S.apply_thresholds(tables, setting)
+        setting = {k: float(row[k]) for k in knnmi.THRESHOLD_KEYS}
+        lengths = knnmi.apply_thresholds(tables, setting)
         assert int(row["width"]) == sum(lengths.values())
         # each setting's layout is written, ready to train (the paper's Table 6)
-        grid_layout = HistoryLayout.from_json(out / "grid" / f"{S.grid_tag(setting)}.json")
+        grid_layout = HistoryLayout.from_json(out / "grid" / f"{grid_tag(setting)}.json")
         assert grid_layout.history_lengths == lengths and grid_layout.width == int(row["width"])
     assert len(list((out / "grid").glob("*.json"))) == 6
-    assert S.grid_tag({"theta_a": 0.05, "theta_b": 0.0, "theta_c": 0.15, "theta_d": 1.0}) == (
+    assert grid_tag({"theta_a": 0.05, "theta_b": 0.0, "theta_c": 0.15, "theta_d": 1.0}) == (
         "a0.05-b0-c0.15-d1"
     )
     widths = {(float(r["theta_c"]), float(r["theta_d"])): int(r["width"]) for r in rows}
@@ -420,7 +421,7 @@ def test_auto_thresholds_report_p_values(tmp_path):
     summary = S.run_selection(
         buf, tmp_path / "auto", thresholds="auto", permutations=19, max_delay=4, log=None
     )
-    assert summary["mode"] == "auto" and set(summary["thresholds"]) == set(S.THRESHOLD_KEYS)
+    assert summary["mode"] == "auto" and set(summary["thresholds"]) == set(knnmi.THRESHOLD_KEYS)
     assert_rule_reproduces(tmp_path / "auto" / "selection.json")
     with (tmp_path / "auto" / "channels.csv").open() as fh:
         rows = {r["channel"]: r for r in csv.DictReader(fh)}

@@ -203,8 +203,8 @@ def run_pipeline(
     :func:`htssac.training.load_policy` (tests).
     """
     from .evaluation import evaluate_run, parse_terrains
+    from .knnmi.selection import check_selection_args, run_selection
     from .layout import HistoryLayout
-    from .selection import check_selection_args, run_selection
 
     run = Path(run_dir)
     check_output_folder(run, "pipeline folder")

@@ -72,7 +72,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from htssac.selection import run_selection
+    from htssac.knnmi.selection import run_selection
 
     run_selection(
         args.buffer,
