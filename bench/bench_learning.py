@@ -24,10 +24,10 @@ whatever runs have finished.
 
 Usage::
 
-    OMP_NUM_THREADS=1 python bench/bench_learning.py --config configs/paper.toml \\
+    OMP_NUM_THREADS=1 python bench/bench_learning.py --config flat-walking \\
         --methods sac,sb3-sac --seeds 0,1,2 --steps 150000 --jobs 2 --out docs/learning/ttw
     python bench/bench_learning.py --out docs/learning/ttw --report-only
-    python bench/bench_learning.py --config configs/paper.toml --out docs/learning/ttw \\
+    python bench/bench_learning.py --config flat-walking --out docs/learning/ttw \\
         --reevaluate --final-episodes 10   # the final policies again, on 10 runs each
 """
 
@@ -481,7 +481,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    ap.add_argument("--config", help="htssac TOML config (the recipe); default: TrainConfig()")
+    ap.add_argument(
+        "--config", help="htssac recipe name (paper) or TOML config file; default: TrainConfig()"
+    )
     ap.add_argument("--methods", default="sac,sb3-sac", help=f"comma list of {', '.join(METHODS)}")
     ap.add_argument("--seeds", default="0,1,2", help="comma list of seeds")
     ap.add_argument("--steps", type=int, default=150_000, help="training steps per run")

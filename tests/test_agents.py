@@ -150,6 +150,16 @@ def test_encoders(kind):
         make_encoder(layout, "lstm")
 
 
+def test_grouped_encoder_of_a_one_step_layout_is_the_flat_one():
+    # The recipe sets encoder = "grouped" for every method: SAC, TD3 and DDPG see one step
+    # of every channel, and their networks must not change with it.
+    layout = HistoryLayout.uniform(NAMES, 1)
+    x = torch.randn(6, layout.width)
+    flat, grouped = make_encoder(layout, "flat"), make_encoder(layout, "grouped")
+    assert grouped.out_dim == flat.out_dim and not list(grouped.parameters())
+    torch.testing.assert_close(grouped(x), flat(x), rtol=0, atol=0)
+
+
 def _batch(layout, n=300, seed=3):
     rng = np.random.default_rng(seed)
     buf = ReplayBuffer(4, 2, 1000, NAMES)

@@ -65,11 +65,33 @@ def test_toml_and_overrides(tmp_path):
     assert c3.env_kwargs == {"terrain": "flat", "noise": False, "sensor_noise": 0.0}
     assert TrainConfig.from_dict(c3.to_dict()) == c3
     assert TrainConfig(epochs=3, steps_per_epoch=7).steps == 21
-    for name in ("sac.toml", "pendulum.toml", "td3.toml", "ppo.toml"):
-        TrainConfig.from_toml(ROOT / "configs" / name).validate()
-    paper = TrainConfig.from_toml(ROOT / "configs" / "paper.toml")
+    paper = TrainConfig.from_toml("paper")  # a packaged recipe, by name
     assert paper.algo == "hts-sac" and paper.gamma == 0.999
     paper.with_overrides({"layout": str(p)}).validate()  # any existing file passes here
+
+
+def test_a_recipe_lists_only_what_it_changes_from_its_base(tmp_path):
+    from htssac.training.config import RECIPES, recipe_names
+
+    assert {"paper", "flat-walking"} <= set(recipe_names())
+    assert TrainConfig.from_toml(RECIPES / "paper.toml") == TrainConfig.from_toml("paper.toml")
+    base = TrainConfig.from_toml("flat-walking")
+    paper = TrainConfig.from_toml("paper")
+    changed = {k for k, v in paper.to_dict().items() if base.to_dict()[k] != v}
+    assert changed == {"policy_average", "encoder"}
+    # a file of one's own on top of a recipe: env_options merge key by key
+    (tmp_path / "mine.toml").write_text(
+        'base = "paper"\nseed = 3\n[env_options]\nheading_width = 0.3\n'
+    )
+    mine = TrainConfig.from_toml(tmp_path / "mine.toml")
+    assert mine.seed == 3 and mine.policy_average == 0.999
+    assert mine.env_options == {**paper.env_options, "heading_width": 0.3}
+    (tmp_path / "a.toml").write_text('base = "b.toml"\n')
+    (tmp_path / "b.toml").write_text('base = "a.toml"\n')
+    with pytest.raises(ValueError, match="cycle"):
+        TrainConfig.from_toml(tmp_path / "a.toml")
+    with pytest.raises(FileNotFoundError, match="no recipe of that name.*paper"):
+        TrainConfig.from_toml("papr")
 
 
 @pytest.mark.parametrize(

@@ -126,6 +126,31 @@ def read_toml(path: str | os.PathLike[str], what: str) -> dict[str, Any]:
         raise ValueError(f"{path}: invalid TOML: {exc}") from None
 
 
+_RAISE: Any = object()
+
+
+def read_json_file(path: str | os.PathLike[str], expect: type = dict, missing: Any = _RAISE) -> Any:
+    """A JSON file of ``expect``'s type (``dict``, ``list``) that this package wrote.
+
+    Absent: ``missing`` if given, else a FileNotFoundError naming it.  Unreadable, not
+    JSON, or JSON of another type: one ValueError naming the file (the package writes its
+    files atomically, so a damaged one is not a write in progress)."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        if missing is _RAISE:
+            raise FileNotFoundError(f"{path} is missing") from None
+        return missing
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path} is not valid JSON ({exc})") from None
+    except OSError as exc:
+        raise ValueError(f"{path} cannot be read ({exc.strerror or exc})") from None
+    if not isinstance(data, expect):
+        raise ValueError(f"{path} is not a JSON {'object' if expect is dict else expect.__name__}")
+    return data
+
+
 def read_json_source(source: str | os.PathLike[str], what: str) -> Any:
     """Parse JSON given as text (starting with ``{``) or as a file path; ``ValueError``
     naming ``what`` when the file is missing or the text is not JSON."""

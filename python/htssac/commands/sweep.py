@@ -85,7 +85,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--total-steps", type=int, default=argparse.SUPPRESS, help="steps per run")
     parser.add_argument(
-        "--config", default=argparse.SUPPRESS, help="TOML training config (base of every run)"
+        "--config",
+        default=argparse.SUPPRESS,
+        help="a recipe (paper, flat-walking) or a TOML config file: the base of every run",
     )
     parser.add_argument(
         "--set",

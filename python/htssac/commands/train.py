@@ -61,7 +61,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
         **arg,
     )
     parser.add_argument("--out", metavar="RUN_DIR", help="run folder to create", **arg)
-    parser.add_argument("--config", metavar="FILE", help="TOML configuration file", **arg)
+    parser.add_argument(
+        "--config",
+        metavar="RECIPE|FILE",
+        help="a packaged recipe by name (paper: the project's recipe; flat-walking) or a TOML "
+        "config file",
+        **arg,
+    )
     parser.add_argument("--seed", type=int, help="random seed (config default: 0)", **arg)
     parser.add_argument(
         "--env-id", metavar="ID", help="gymnasium id (config default: htssac/Laikago-v0)", **arg

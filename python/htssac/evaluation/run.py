@@ -12,7 +12,6 @@ the checkpoint evaluated), overview PNGs and per terrain a folder with the trace
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import time
@@ -24,7 +23,13 @@ import numpy as np
 
 from htssac.checks import positive_int
 from htssac.choices import STORED
-from htssac.fileio import atomic_write_bytes, atomic_write_csv, atomic_write_json, atomic_write_text
+from htssac.fileio import (
+    atomic_write_bytes,
+    atomic_write_csv,
+    atomic_write_json,
+    atomic_write_text,
+    read_json_file,
+)
 from htssac.outputs import tidy_markdown
 from htssac.rollout import EVAL_STEPS, Trace, rollout
 from htssac.training.run_folder import EVAL_DIR, EVAL_FILE, POLICY_FILE, trace_file
@@ -235,14 +240,9 @@ def recheck_run(
 
 def _read_eval_json(path: Path) -> dict[str, Any]:
     """A stored ``eval.json``, or one readable error naming it."""
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise FileNotFoundError(f"no stored evaluation to recheck: {path} is missing") from None
-    except (OSError, ValueError) as exc:
-        raise ValueError(f"{path}: not a readable evaluation ({exc})") from None
-    if not isinstance(data, dict):
-        raise ValueError(f"{path}: not an evaluation (not a JSON object)")
+    if not path.is_file():
+        raise FileNotFoundError(f"no stored evaluation to recheck: {path} is missing")
+    data = read_json_file(path, dict)
     missing = [k for k in ("terrains", "steps", "episodes", "summary") if k not in data]
     if missing:
         raise ValueError(f"{path}: not an evaluation (it lacks {', '.join(missing)})")

@@ -6,7 +6,8 @@ the question, the runs that answer it and their results are kept together, and
 session (``--max-runs``)::
 
     title = "Methods (Fig. 6, Tables 3 and 5)"
-    config = "../../../configs/paper.toml"   # paths are relative to this file
+    config = "flat-walking"                  # a packaged recipe, or a file relative
+                                              # to this one
     total_steps = 150000                      # every group's budget, unless it sets one
     eval_terrains = "all"                     # each finished run is evaluated here
     eval_episodes = 10
@@ -104,11 +105,12 @@ def _load(path: Path, cpus_per_run: float | None, chain: tuple[Path, ...]) -> Ca
         raise ValueError(f"{path}: a campaign needs at least one [[group]] of runs")
 
     from htssac.training import TrainConfig
+    from htssac.training.config import overrides_from_table
 
     here = path.parent
-    base = TrainConfig.from_toml(_relative(here, data["config"])) if "config" in data else None
+    base = _config(here, data["config"]) if "config" in data else None
     base = (base or TrainConfig()).with_overrides(
-        _flat_overrides(data.get("set", {}), f"{path} [set]"), source=f"{path} [set]",
+        overrides_from_table(data.get("set", {}), f"{path} [set]"), source=f"{path} [set]",
         from_text=False,
     )  # fmt: skip
     evaluate = None
@@ -138,7 +140,7 @@ def _load(path: Path, cpus_per_run: float | None, chain: tuple[Path, ...]) -> Ca
         if "algos" not in group:
             raise ValueError(f'{where}: needs algos, e.g. algos = "sac,hts-sac"')
         config = base.with_overrides(
-            _flat_overrides(group.get("set", {}), where), source=where, from_text=False
+            overrides_from_table(group.get("set", {}), where), source=where, from_text=False
         )
         steps = group.get("total_steps", data.get("total_steps"))
         try:
@@ -208,19 +210,15 @@ def _only(table: Mapping[str, Any], allowed: set[str], where: str) -> None:
         raise ValueError(f"{where}: unknown key(s) {unknown}; valid: {sorted(allowed)}")
 
 
+def _config(folder: Path, value: Any) -> Any:
+    """The campaign's base config: a file relative to the campaign, or a recipe's name."""
+    from htssac.training import TrainConfig
+
+    beside = Path(_relative(folder, value))
+    return TrainConfig.from_toml(beside if beside.is_file() else value)
+
+
 def _relative(folder: Path, value: Any) -> str:
     if not isinstance(value, str) or not value:
         raise ValueError(f"a path must be a string, got {value!r}")
     return str((folder / value).resolve())
-
-
-def _flat_overrides(table: Any, where: str) -> dict[str, Any]:
-    """Config overrides from a TOML table; an ``env_options`` table merges key by key."""
-    if not isinstance(table, dict):
-        raise ValueError(f"{where}: set must be a table of config keys")
-    out = {k: v for k, v in table.items() if k != "env_options"}
-    options = table.get("env_options", {})
-    if not isinstance(options, dict):
-        raise ValueError(f"{where}: env_options must be a table")
-    out.update({f"env_options.{k}": v for k, v in options.items()})
-    return out

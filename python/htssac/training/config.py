@@ -8,7 +8,6 @@ The vocabulary is the paper's (SpinningUp-like): ``hidden_sizes``, ``gamma``, ``
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import os
 from dataclasses import dataclass, field
@@ -23,7 +22,47 @@ except ModuleNotFoundError:  # Python 3.10
 from htssac import ENV_ID
 from htssac.checks import is_integer
 from htssac.choices import ALGOS, ENCODERS, PRECISIONS, SAC_FAMILY
-from htssac.fileio import atomic_write_json, read_toml
+from htssac.fileio import atomic_write_json, read_json_file, read_toml
+
+
+def overrides_from_table(table: Any, where: str) -> dict[str, Any]:
+    """Config overrides from a TOML table whose ``env_options`` table merges key by key
+    (``env_options.<key>`` overrides) instead of replacing the options as a whole."""
+    if not isinstance(table, dict):
+        raise ValueError(f"{where}: expected a table of config keys, got {table!r}")
+    out = {k: v for k, v in table.items() if k != "env_options"}
+    options = table.get("env_options", {})
+    if not isinstance(options, dict):
+        raise ValueError(f"{where}: env_options must be a table")
+    out.update({f"env_options.{k}": v for k, v in options.items()})
+    return out
+
+
+RECIPES = Path(__file__).resolve().parent.parent / "recipes"
+"""The packaged recipes (``htssac/recipes/<name>.toml``): ``--config paper`` is
+``htssac/recipes/paper.toml`` wherever the package is installed."""
+
+
+def recipe_names() -> list[str]:
+    """The names of the packaged recipes."""
+    return sorted(p.stem for p in RECIPES.glob("*.toml"))
+
+
+def recipe_path(name_or_path: str | os.PathLike[str]) -> Path:
+    """A config file: ``name_or_path`` itself when it is a file, else the packaged recipe
+    of that name (``paper`` or ``paper.toml``); FileNotFoundError, naming the recipes,
+    when it is neither."""
+    path = Path(name_or_path)
+    if path.is_file():
+        return path
+    if path.parent == Path(".") and path.suffix in ("", ".toml"):
+        packaged = RECIPES / f"{path.stem}.toml"
+        if packaged.is_file():
+            return packaged
+    raise FileNotFoundError(
+        f"config {str(name_or_path)!r}: no such file and no recipe of that name "
+        f"(recipes: {', '.join(recipe_names())})"
+    )
 
 
 def is_laikago_env(env_id: str) -> bool:
@@ -117,24 +156,32 @@ class TrainConfig:
         return cls().with_overrides(data, source=source, from_text=False)
 
     @classmethod
-    def from_toml(cls, path: str | os.PathLike[str]) -> TrainConfig:
-        """Read a TOML file: top-level keys are fields, ``[env_options]`` a table."""
-        data = read_toml(path, "config")
+    def from_toml(cls, path: str | os.PathLike[str], _chain: tuple[Path, ...] = ()) -> TrainConfig:
+        """Read a TOML file or a packaged recipe by name (:func:`recipe_path`): top-level
+        keys are fields, ``[env_options]`` a table.  ``base = "<recipe or file>"`` starts
+        from that config and applies this file's keys on top (``env_options`` key by
+        key), so a recipe lists only what it changes."""
+        file = recipe_path(path).resolve()
+        if file in _chain:
+            raise ValueError(f"{file}: base recipes form a cycle")
+        data = read_toml(file, "config")
         # a [train] table is accepted as well as top-level keys
         if "train" in data and isinstance(data["train"], dict):
             data = {**{k: v for k, v in data.items() if k != "train"}, **data["train"]}
-        return cls.from_dict(data, source=str(path))
+        base = data.pop("base", None)
+        if base is None:
+            return cls.from_dict(data, source=str(file))
+        if not isinstance(base, str):
+            raise ValueError(f"{file}: base must be a recipe name or a file, got {base!r}")
+        beside = file.parent / base
+        parent = cls.from_toml(beside if beside.is_file() else base, (*_chain, file))
+        overrides = overrides_from_table(data, str(file))
+        return parent.with_overrides(overrides, source=str(file), from_text=False)
 
     @classmethod
     def from_json(cls, path: str | os.PathLike[str]) -> TrainConfig:
         """Read a ``config.json`` (as a run folder holds it)."""
-        try:
-            data = json.loads(Path(path).read_text())
-        except OSError as exc:
-            raise ValueError(f"cannot read {path}: {exc.strerror or exc}") from None
-        except ValueError as exc:  # JSONDecodeError, UnicodeDecodeError
-            raise ValueError(f"{path}: invalid JSON: {exc}") from None
-        return cls.from_dict(data, source=str(path))
+        return cls.from_dict(read_json_file(path, dict), source=str(path))
 
     def with_overrides(
         self, overrides: dict[str, Any], source: str = "override", from_text: bool = True

@@ -19,7 +19,6 @@ can read run folders without importing the trainer.
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import sys
@@ -29,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from htssac.choices import CHECKPOINT_CHOICES
-from htssac.fileio import atomic_write_json, check_output_folder
+from htssac.fileio import atomic_write_json, check_output_folder, read_json_file
 
 from .config import TrainConfig
 
@@ -153,21 +152,7 @@ def write_status(run_dir: Path, state: str, step: int, total_steps: int, **extra
 def read_status(run_dir: Path) -> dict[str, Any]:
     """The run's status, ``{}`` when there is none; a damaged one (written atomically, so
     never half written by this code) is a ValueError naming it."""
-    return _read_json_file(Path(run_dir) / STATUS_FILE, {})
-
-
-def _read_json_file(path: Path, missing: Any) -> Any:
-    """A small JSON file of a run, ``missing`` when it is absent; unreadable or not of
-    ``missing``'s type: a ValueError naming it."""
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        return missing
-    except (OSError, ValueError) as exc:  # ValueError: JSON or UTF-8 decoding
-        raise ValueError(f"{path} is damaged (not readable JSON: {exc})") from None
-    if not isinstance(data, type(missing)):
-        raise ValueError(f"{path} is damaged (a JSON {type(missing).__name__} expected)")
-    return data
+    return read_json_file(Path(run_dir) / STATUS_FILE, dict, missing={})
 
 
 def read_state(run_dir: Path) -> str | None:
@@ -188,7 +173,7 @@ def last_step(run_dir: Path) -> int:
 def read_machines(run_dir: Path) -> list[dict[str, Any]]:
     """The run's training sessions (``machines.json``), ``[]`` when there is none (a
     damaged file: a ValueError naming it)."""
-    machines = _read_json_file(Path(run_dir) / MACHINES_FILE, [])
+    machines = read_json_file(Path(run_dir) / MACHINES_FILE, list, missing=[])
     return [m for m in machines if isinstance(m, dict)]
 
 

@@ -4,7 +4,6 @@ runs are labelled, grouped by method and matched to the terrains they were evalu
 from __future__ import annotations
 
 import csv
-import json
 import math
 import os
 from collections.abc import Mapping, Sequence
@@ -15,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from htssac.checks import integer
+from htssac.fileio import read_json_file
 from htssac.training.run_folder import (
     CONFIG_FILE,
     EVAL_DIR,
@@ -170,20 +170,9 @@ class RunInfo:
         return float("nan")
 
 
-def _read_json(path: Path) -> dict[str, Any]:
-    """A JSON object file; ``{}`` when missing, a ValueError naming a damaged one (runs
-    write these atomically, so a damaged file is not a write in progress)."""
-    if not path.is_file():
-        return {}
-    try:
-        data = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path} is not valid JSON ({exc})") from None
-    except OSError as exc:
-        raise ValueError(f"{path} cannot be read ({exc.strerror or exc})") from None
-    if not isinstance(data, dict):
-        raise ValueError(f"{path} is not a JSON object")
-    return data
+def _read_object(path: Path) -> dict[str, Any]:
+    """A run's JSON object file, ``{}`` when it is absent."""
+    return read_json_file(path, dict, missing={})
 
 
 def _whole(value: Any, what: str, path: Path) -> int | None:
@@ -200,10 +189,10 @@ def read_run(path: str | os.PathLike[str]) -> RunInfo:
     named = Path(path)
     if not named.is_dir():
         raise FileNotFoundError(f"run folder not found: {named}")
-    spec = _read_json(named / RUN_SPEC_FILE)
+    spec = _read_object(named / RUN_SPEC_FILE)
     path = stored_files(named)
-    config = _read_json(path / CONFIG_FILE)
-    status = _read_json(path / STATUS_FILE)
+    config = _read_object(path / CONFIG_FILE)
+    status = _read_object(path / STATUS_FILE)
     if not config and not (path / METRICS_FILE).is_file():
         raise ValueError(f"{path} is not a run folder (no config.json or metrics.csv)")
     config_file, status_file = path / CONFIG_FILE, path / STATUS_FILE
@@ -223,7 +212,7 @@ def read_run(path: str | os.PathLike[str]) -> RunInfo:
         eval_rows=read_csv(path / EVAL_DIR / "summary.csv"),
         error=status.get("error"),
         tag=str(spec.get("tag") or ""),
-        evaluated=_evaluated(_read_json(path / EVAL_DIR / EVAL_FILE)),
+        evaluated=_evaluated(_read_object(path / EVAL_DIR / EVAL_FILE)),
         train_eval_steps=_whole(config.get("eval_steps"), "eval_steps", config_file),
         trained_on=machines_label(read_machines(path)),
         input_width=_input_width(path / LAYOUT_FILE),
