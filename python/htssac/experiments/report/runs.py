@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from htssac.checks import integer
+from htssac.choices import TERRAIN_NAMES
 from htssac.fileio import read_json_file
 from htssac.training.run_folder import (
     CONFIG_FILE,
@@ -272,7 +273,6 @@ def group_runs(runs: Sequence[RunInfo]) -> dict[str, list[RunInfo]]:
 def eval_terrains(runs: Sequence[RunInfo]) -> list[str]:
     """The terrains the runs were evaluated on: the four in their usual order, then any
     other by name."""
-    order = ["flat", "slope", "stairs", "rough"]
     seen = {row.get("terrain", "") for run in runs for row in run.eval_rows}
     seen.discard("")
-    return [t for t in order if t in seen] + sorted(seen - set(order))
+    return [t for t in TERRAIN_NAMES if t in seen] + sorted(seen - set(TERRAIN_NAMES))
