@@ -137,3 +137,48 @@ def test_lower_layers_import_nothing_from_the_evaluation():
                 todo.append(target)
         upward = sorted(m for m in reached if _in_layer(m, "htssac.evaluation"))
         assert upward == [], f"{layer} imports the evaluation: {upward}"
+
+
+MAX_FUNCTION_LINES = 100
+MAX_MODULE_LINES = 800
+
+
+def test_no_function_over_100_lines_and_no_module_over_800():
+    """Readable units (issue 45): a longer function is split into named steps, a longer
+    module by role."""
+    long_functions, long_modules = [], []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        text = path.read_text()
+        name = _module_name(path)
+        if len(text.splitlines()) > MAX_MODULE_LINES:
+            long_modules.append(f"{name}: {len(text.splitlines())} lines")
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                lines = node.end_lineno - node.lineno + 1
+                if lines > MAX_FUNCTION_LINES:
+                    long_functions.append(f"{name}.{node.name}: {lines} lines")
+    assert not long_functions, long_functions
+    assert not long_modules, long_modules
+
+
+def test_the_experiment_machinery_is_one_subpackage_above_training():
+    """Campaigns, sweeps, stores and reports live in htssac.experiments; training and
+    evaluation never import them, and they never import the pipeline (which reports with
+    them): the layers point down."""
+    graph = python_import_graph()
+    lower = ("htssac.training", "htssac.evaluation", "htssac.envs", "htssac.agents",
+             "htssac.knnmi", "htssac.rollout")  # fmt: skip
+    upward = sorted(
+        f"{module} -> {target}"
+        for module, targets in graph.items()
+        if module.startswith(lower)
+        for target in targets
+        if target.startswith("htssac.experiments")
+    )
+    upward += sorted(
+        f"{module} -> htssac.pipeline"
+        for module, targets in graph.items()
+        if module.startswith("htssac.experiments") and "htssac.pipeline" in targets
+    )
+    assert not upward, upward
+    assert not (PACKAGE / "report.py").exists() and (PACKAGE / "experiments" / "report").is_dir()

@@ -21,12 +21,10 @@ TINY_TRAIN = {
     "steps_per_epoch": 100,
     "start_steps": 100,
     "update_after": 100,
-    "update_every": 50,
     "replay_size": 5000,
-    "eval_episodes": 1,
     "eval_steps": 20,
     "progress": False,
-    "env_options": {"sensor_noise": True},
+    "env_options.sensor_noise": True,  # on top of the recipe's options
 }
 
 
@@ -67,18 +65,50 @@ def test_profiles_and_overrides():
         settings_from_args("quick", {}, ["nokeyvalue"])
 
 
-def test_paper_profile_trains_the_recipe_of_configs_paper_toml():
-    """The walking recipe is written twice (the profile ships in the wheel, the TOML file
-    is for `htssac train --config`): they must agree on every key the profile sets."""
-    from pathlib import Path
-
-    from htssac.pipeline import PAPER_TRAIN
+@pytest.mark.parametrize("profile", ["quick", "paper"])
+def test_profiles_train_the_recipe_with_only_their_changes(profile, tmp_path):
+    """Every run's config is the recipe `paper` with the profile's listed changes and what
+    the stage fixes (steps, layout; algo, start steps, PPO's policy average), nothing else."""
+    from htssac.pipeline import PROFILES, collect_config, run_config
     from htssac.training import TrainConfig
 
-    toml = TrainConfig.from_toml(Path(__file__).resolve().parents[1] / "configs" / "paper.toml")
-    profile = TrainConfig().with_overrides(PAPER_TRAIN, from_text=False)
-    for key in PAPER_TRAIN:
-        assert getattr(toml, key) == getattr(profile, key), key
+    recipe = TrainConfig.from_toml("paper")
+    settings = profile_settings(profile)
+    listed = PROFILES[profile].get("train_overrides", {})
+    assert settings.train_overrides == listed and settings.config_path == "paper"
+
+    def check(config, stage):
+        # outside what the stage fixes, exactly the listed keys differ, by the listed values
+        differing = {k for k in recipe.field_names() if getattr(config, k) != getattr(recipe, k)}
+        assert differing - stage == set(listed) - stage
+        for key in set(listed) - stage:
+            assert getattr(config, key) == listed[key], key
+        return config
+
+    layout = tmp_path / "layout.json"
+    hts = check(run_config(settings, "hts-sac", layout), {"total_steps", "layout"})
+    assert hts.total_steps == settings.hts_steps and hts.layout == str(layout.resolve())
+    assert hts.encoder == "grouped" and hts.policy_average == 0.999  # the recipe's
+    sac = check(run_config(settings, "sac", layout), {"algo", "total_steps"})
+    assert sac.algo == "sac" and sac.layout is None
+    ppo = check(run_config(settings, "ppo", layout), {"algo", "total_steps", "policy_average"})
+    assert ppo.validate().policy_average == 0.0
+    collect = check(collect_config(settings), {"algo", "total_steps", "start_steps"})
+    assert collect.validate().algo == "sac" and collect.save_replay
+    assert collect.start_steps == collect.total_steps == settings.buffer_steps
+    if profile == "paper":
+        assert not listed  # the paper profile trains the recipe as it is
+
+
+def test_recipe_and_encoder_options():
+    """--config names another recipe; --encoder changes HTS-SAC's network only."""
+    from htssac.pipeline import run_config
+
+    flat = settings_from_args("quick", {"config_path": "flat-walking"})
+    assert run_config(flat, "hts-sac", "l.json").policy_average == 0.0
+    s = settings_from_args("quick", {"encoder": "flat"})
+    assert run_config(s, "hts-sac", "l.json").encoder == "flat"
+    assert run_config(s, "td-sac", "l.json").encoder == "grouped"
 
 
 def test_end_to_end(tmp_path):
@@ -214,10 +244,10 @@ def test_pipeline_command_errors(tmp_path, capsys):
     # folder to its settings; the corrected command gets the next, real error
     out = str(tmp_path / "q")
     assert cli.main(["pipeline", "--out", out, "--config", str(tmp_path / "no.toml")]) == 2
-    assert "not found" in capsys.readouterr().err
+    assert "no such file" in capsys.readouterr().err
     assert cli.main(["pipeline", "--out", out, "--config", str(tmp_path / "no2.toml")]) == 2
     err = capsys.readouterr().err
-    assert "not found" in err and "other settings" not in err
+    assert "no such file" in err and "other settings" not in err
 
 
 def test_pipeline_with_baselines_fake_training(tmp_path):

@@ -13,11 +13,12 @@ DESCRIPTION = (
     "plots and the threshold-grid table); HTS-SAC trains on the heterogeneous layout; the "
     "policy is evaluated on the terrains; a Markdown report compares the runs. Progress is "
     "printed per stage; re-running the same command skips finished stages and resumes an "
-    "interrupted training. Options left out take the profile's values: 'quick' (minutes on "
-    "2 CPU cores, every artefact): 4000-transition buffer, 15,000 HTS-SAC steps with 64×64 "
-    "nets, 1000-step evaluation on all four terrains; 'paper': 10,000-transition buffer, "
-    "150,000 steps with 256×256 nets (the walking recipe of configs/paper.toml, docs/learning/), "
-    "3 × 1000-step evaluation with GIFs."
+    "interrupted training. Every run trains the recipe 'paper' (or --config) with the "
+    "profile's changes and --set on top. Options left out take the profile's values: "
+    "'quick' (minutes on 2 CPU cores, every artefact): 4000-transition buffer, 15,000 "
+    "HTS-SAC steps with 64×64 nets, 1000-step evaluation on all four terrains; 'paper': "
+    "10,000-transition buffer, 150,000 steps of the recipe as it is (256×256 nets, "
+    "docs/learning/), 3 × 1000-step evaluation with GIFs."
 )
 
 
@@ -45,7 +46,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--encoder",
         choices=["flat", "grouped"],
         default=argparse.SUPPRESS,
-        help="HTS-SAC input network",
+        help="HTS-SAC input network (default: the recipe's)",
     )
     parser.add_argument(
         "--baselines",
@@ -76,7 +77,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--config",
         default=argparse.SUPPRESS,
-        help="TOML training config used as the base of every run",
+        help="training recipe (a packaged name or a TOML file) every run starts from "
+        "(default: paper)",
     )
     parser.add_argument(
         "--set",
