@@ -31,6 +31,7 @@ SHORT = {"episode_steps": 5}
         ({"promote_distance": 1.0, "demote_distance": 2.0}, "must be below"),
         ({"speed": 3}, r"unknown curriculum option\(s\) \['speed'\]"),
         ({"weights": "flat"}, "must be a table"),
+        ({"start_x": -1.0}, "start_x"),
     ],
 )
 def test_bad_curricula_are_one_clear_error(options, match):
@@ -127,6 +128,39 @@ def test_resume_state_continues_the_same_episodes():
     assert any(abs(yaw) > 0.01 for _, _, yaw in expected)  # the random headings
     a.close()
     b.close()
+
+
+def test_random_starts_spread_the_episodes_along_the_course():
+    spec = {"weights": {"slope": 1.0}, "start_x": 4.0}
+    env = TerrainCurriculumEnv(spec, sensor_noise=False, episode_steps=50)
+    starts = []
+    for i in range(6):
+        _, info = env.reset(seed=5 if i == 0 else None)
+        x, _, z = info["base_position"]
+        cell = env.cells[(info["terrain_name"], info["terrain_level"])]
+        assert 0.0 <= x <= 4.0 + 0.05 and info["x_progress"] == 0.0
+        assert z - cell.terrain.height(x, 0.0) > 0.3  # standing on the ramp, not in it
+        starts.append(x)
+        for _ in range(50):  # it stands where it was put
+            _, _, terminated, _, info = env.step(np.zeros(12))
+            assert not terminated
+    assert max(starts) - min(starts) > 1.0
+    # the evaluation version always starts at the start of the course
+    evaluation = TerrainCurriculumEnv({**spec, "evaluate": True}, sensor_noise=False)
+    assert abs(evaluation.reset(seed=5)[1]["base_position"][0]) < 0.05
+    env.close()
+    evaluation.close()
+
+
+def test_a_start_along_the_course_is_deterministic():
+    env = LaikagoEnv("stairs", sensor_noise=False)
+    a = env.reset(seed=1, options={"start_x": 2.2})[0]
+    b = env.reset(seed=1, options={"start_x": 2.2})[0]
+    np.testing.assert_array_equal(a, b)
+    assert env.reset(seed=1)[1]["base_position"][0] == pytest.approx(0.0, abs=0.05)
+    with pytest.raises(ValueError, match="start_x"):
+        env.reset(options={"start_x": -1.0})
+    env.close()
 
 
 def test_a_fixed_terrain_ignores_the_curriculum_option():

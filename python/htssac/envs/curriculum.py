@@ -58,6 +58,11 @@ class CurriculumSpec:
     """Metres along +x below which a level goes down (the obstacles start at 1.5 m)."""
     start_yaw: float = 0.0
     """Half-width (rad) of the uniform random heading at the start of a training episode."""
+    start_x: float = 0.0
+    """A training episode starts at a uniform random x in [0, start_x] m along the course
+    (0: always at its start), so that the later sections (the ramp's top, the second
+    stair wave) are trained on as often as the first; the level rule then judges the
+    distance from that start."""
     evaluate: bool = False
 
     def __post_init__(self) -> None:
@@ -82,6 +87,7 @@ class CurriculumSpec:
                 f"promote_distance ({self.promote_distance})"
             )
         number("curriculum start_yaw", self.start_yaw, 0.0)
+        number("curriculum start_x", self.start_x, 0.0)
         if not isinstance(self.evaluate, bool):
             raise ValueError(f"curriculum evaluate must be true or false, got {self.evaluate!r}")
 
@@ -190,6 +196,8 @@ class TerrainCurriculumEnv(gym.Env):
         options = dict(options or {})
         if spec.start_yaw and not spec.evaluate:
             options.setdefault("start_yaw", float(self.np_random.uniform(-1, 1) * spec.start_yaw))
+        if spec.start_x and not spec.evaluate:
+            options.setdefault("start_x", float(self.np_random.uniform(0.0, spec.start_x)))
         # a cell is seeded once, from this env's generator: its rough heightfield is then
         # fixed and its noise stream goes on from episode to episode
         cell_seed = None

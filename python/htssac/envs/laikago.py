@@ -225,18 +225,32 @@ class LaikagoEnv(gym.Env):
         self._toe_index = {link: i for i, link in enumerate(self._toes)}
         # the lower leg carries the toe: its tip touches the ground beside the toe sphere
         self._shin_index = {self._joints[3 * i + 2]: i for i in range(4)}
-        for i, j in enumerate(self._joints):
-            c.resetJointState(self._robot, j, float(self._stand_urdf[i]), 0.0)
         self._disable_velocity_motors()
+        self._settle()
+        self._saved_motor = self._motor.get_state()
+        self._saved_state = c.saveState()
+        self._built_terrain_seed = terrain_seed
 
-        # Hold the standing pose until the robot rests on the terrain.
+    def _settle(self) -> None:
+        """Put the joints in the standing pose and hold it until the robot rests on the
+        terrain (:data:`SETTLE_STEPS`)."""
+        for i, j in enumerate(self._joints):
+            self._client.resetJointState(self._robot, j, float(self._stand_urdf[i]), 0.0)
         self._motor.set_target(self._stand_urdf)
         self._motor.fill(self._get_joint_states(self._robot, self._joints))
         for _ in range(SETTLE_STEPS):
             self._physics_step()
-        self._saved_motor = self._motor.get_state()
-        self._saved_state = c.saveState()
-        self._built_terrain_seed = terrain_seed
+
+    def _place_at(self, x: float) -> None:
+        """Move the robot to ``x`` along the course, standing, as it spawns at 0."""
+        rs, c = self.robot_spec, self._client
+        x0, x1, y0, y1 = rs.footprint
+        ground = self.terrain.max_height(x + x0, x + x1, y0, y1)
+        c.resetBasePositionAndOrientation(
+            self._robot, (x, 0.0, ground + rs.spawn_height), (0.0, 0.0, 0.0, 1.0)
+        )
+        c.resetBaseVelocity(self._robot, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+        self._settle()
 
     def _disable_velocity_motors(self) -> None:
         # PyBullet's default velocity motors would fight the torques otherwise.
@@ -257,7 +271,10 @@ class LaikagoEnv(gym.Env):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Start an episode; ``seed`` fixes noise (and the rough heightfield).
 
-        ``options={"start_yaw": rad}`` turns the robot in place to that heading first."""
+        ``options={"start_x": m}`` starts the robot that far along the course (placed
+        standing above the terrain there, then settled as at spawn; progress and rewards
+        count from there), ``options={"start_yaw": rad}`` turns it in place to that
+        heading first."""
         super().reset(seed=seed)
         if self.terrain.needs_seed:
             if self.options.terrain_seed is not None:
@@ -275,6 +292,9 @@ class LaikagoEnv(gym.Env):
             self._client.restoreState(self._saved_state)
             self._motor.set_state(self._saved_motor)
             self._disable_velocity_motors()
+        start_x = (options or {}).get("start_x")
+        if start_x:  # a random start along the course, for training
+            self._place_at(number("start_x", start_x, 0.0))
         yaw = (options or {}).get("start_yaw")
         if yaw:  # turn the settled robot in place: a random heading for training
             yaw = number("start_yaw", yaw)
