@@ -398,7 +398,7 @@ def test_cli_bad_run_folders_and_env_options_are_one_line(tmp_path, capsys):
     (bad / "checkpoints" / "latest.pt").write_bytes(b"")
     assert main(["train", "--resume", str(bad)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "expected a mapping" in err[0], err
+    assert len(err) == 1 and "config.json is not a JSON object" in err[0], err
 
 
 def test_config_types_are_strict_in_files_and_checked_in_python(tmp_path):
