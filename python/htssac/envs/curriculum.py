@@ -62,7 +62,10 @@ class CurriculumSpec:
     """A training episode starts at a uniform random x in [0, start_x] m along the course
     (0: always at its start), so that the later sections (the ramp's top, the second
     stair wave) are trained on as often as the first; the level rule then judges the
-    distance from that start."""
+    distance from that start.  The robot is placed level, in the standing pose: on a
+    steep ramp or across a step edge that pose does not hold by itself (measured with a
+    zero action: at 15° it slides back and pitches past the fall limit within 0.5 s; on
+    the level sections it stands), so there the policy has to catch itself."""
     evaluate: bool = False
 
     def __post_init__(self) -> None:
