@@ -149,8 +149,8 @@ class TerrainCurriculumEnv(gym.Env):
         # every cell now (no simulator is started before its first reset), so a bad
         # option fails here, not episodes later
         self.cells: dict[tuple[str, int], LaikagoEnv] = {
-            cell: LaikagoEnv(t, terrain_params=params, **laikago)
-            for cell, (t, params) in curriculum_cells(spec, laikago).items()
+            (t, level): LaikagoEnv(t, terrain_params=params, **laikago)
+            for (t, level), params in curriculum_cells(spec, laikago).items()
         }
         first = next(iter(self.cells.values()))
         self.observation_space, self.action_space = first.observation_space, first.action_space
@@ -257,16 +257,16 @@ class TerrainCurriculumEnv(gym.Env):
 
 def curriculum_cells(
     spec: CurriculumSpec, laikago: Mapping[str, Any]
-) -> dict[tuple[str, int], tuple[str, dict[str, float]]]:
-    """Every (terrain, level) cell of ``spec``: its terrain and terrain parameters (the
-    evaluation version has one cell a terrain, at the terrain's defaults)."""
+) -> dict[tuple[str, int], dict[str, float]]:
+    """Every (terrain, level) cell of ``spec`` and its terrain parameters (the evaluation
+    version has one cell a terrain, at the terrain's defaults)."""
     given = sorted({"terrain_params", "terrain_seed"} & set(laikago))
     if given:
         raise ValueError(f"the curriculum sets the terrains itself; {given} cannot be given")
     cells = {}
     for t in spec.terrains:
         for level in range(1 if spec.evaluate else spec.level_count(t)):
-            cells[(t, level)] = (t, {} if spec.evaluate else spec.terrain_params(t, level))
+            cells[(t, level)] = {} if spec.evaluate else spec.terrain_params(t, level)
     return cells
 
 
@@ -276,7 +276,8 @@ def check_laikago_options(terrain: str = "flat", curriculum: Any = None, **optio
     if terrain != CURRICULUM:
         LaikagoOptions.from_kwargs(terrain, **options)
         return
-    for t, params in curriculum_cells(CurriculumSpec.from_mapping(curriculum), options).values():
+    cells = curriculum_cells(CurriculumSpec.from_mapping(curriculum), options)
+    for (t, _), params in cells.items():
         LaikagoOptions.from_kwargs(t, terrain_params=params, **options)
 
 

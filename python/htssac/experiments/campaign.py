@@ -213,9 +213,11 @@ def _only(table: Mapping[str, Any], allowed: set[str], where: str) -> None:
 def _config(folder: Path, value: Any) -> Any:
     """The campaign's base config: a file relative to the campaign, or a recipe's name."""
     from htssac.training import TrainConfig
+    from htssac.training.config import recipe_path
 
-    beside = Path(_relative(folder, value))
-    return TrainConfig.from_toml(beside if beside.is_file() else value)
+    if not isinstance(value, str) or not value:
+        raise ValueError(f"a path must be a string, got {value!r}")
+    return TrainConfig.from_toml(recipe_path(value, beside=folder))
 
 
 def _relative(folder: Path, value: Any) -> str:

@@ -48,11 +48,13 @@ def recipe_names() -> list[str]:
     return sorted(p.stem for p in RECIPES.glob("*.toml"))
 
 
-def recipe_path(name_or_path: str | os.PathLike[str]) -> Path:
-    """A config file: ``name_or_path`` itself when it is a file, else the packaged recipe
-    of that name (``paper`` or ``paper.toml``); FileNotFoundError, naming the recipes,
-    when it is neither."""
+def recipe_path(name_or_path: str | os.PathLike[str], beside: Path | None = None) -> Path:
+    """A config file: ``name_or_path`` itself when it is a file (relative to the folder
+    ``beside`` first, when given), else the packaged recipe of that name (``paper`` or
+    ``paper.toml``); FileNotFoundError, naming the recipes, when it is neither."""
     path = Path(name_or_path)
+    if beside is not None and (beside / path).is_file():
+        return beside / path
     if path.is_file():
         return path
     if path.parent == Path(".") and path.suffix in ("", ".toml"):
@@ -173,8 +175,7 @@ class TrainConfig:
             return cls.from_dict(data, source=str(file))
         if not isinstance(base, str):
             raise ValueError(f"{file}: base must be a recipe name or a file, got {base!r}")
-        beside = file.parent / base
-        parent = cls.from_toml(beside if beside.is_file() else base, (*_chain, file))
+        parent = cls.from_toml(recipe_path(base, beside=file.parent), (*_chain, file))
         overrides = overrides_from_table(data, str(file))
         return parent.with_overrides(overrides, source=str(file), from_text=False)
 
