@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 
 import numpy as np
 import pytest
@@ -254,6 +255,17 @@ def test_a_trace_file_reads_back_and_a_damaged_one_is_named(tmp_path):
     back = Trace.read_npz(path, "flat", 0)
     assert back.metrics() == trace.metrics()
     assert back.contacts.dtype == bool and back.contacts[::2, 1].all() and back.fell
+
+    # a results store's copy: what the reports draw, in float32; the rest reads as NaN
+    path.write_bytes(trace.to_npz_bytes(stored=True))
+    stored = Trace.read_npz(path, "flat", 0)
+    assert stored.position.dtype == np.float64 and stored.contacts[::2, 1].all()
+    assert np.allclose(stored.position, trace.position, rtol=1e-6, atol=1e-7)
+    assert np.isnan(stored.joint_angles).all() and stored.joint_angles.shape == (51, 12)
+    kept = stored.metrics()
+    assert kept["speed"] == pytest.approx(trace.metrics()["speed"], rel=1e-6)
+    assert kept["yaw_mse"] == pytest.approx(trace.metrics()["yaw_mse"], rel=1e-5)
+    assert math.isnan(kept["energy"]) and math.isnan(kept["return"])
 
     arrays = dict(np.load(path))
     del arrays["rpy"]

@@ -6,13 +6,27 @@ import json
 import shutil
 import sys
 
+import numpy as np
 import pytest
 from tiny_configs import pendulum_config
 
 from htssac.experiments.store import ResultsStore, is_store, stored_files
+from htssac.rollout import Trace
 from htssac.training.run_folder import write_status
 
 _config = pendulum_config
+
+
+def _trace_bytes(steps=20):
+    """An evaluation trace's file: a robot going forward ``steps`` steps."""
+    n = steps + 1
+    pos = np.zeros((n, 3))
+    pos[:, 0] = np.linspace(0.0, 0.3, n)
+    joints = np.full((n, 12), 0.25)
+    trace = Trace("flat", 0, steps, 0.01, pos, np.zeros((n, 3)), np.zeros((n, 3)),
+                  np.ones((n, 4), bool), joints, joints, joints, np.full(n, 0.5),
+                  np.full(n, 0.015), False, body_contact=np.zeros(n))  # fmt: skip
+    return trace.to_npz_bytes()
 
 
 def _fake_run(path, config=None, state="finished", evaluated=True):
@@ -30,8 +44,8 @@ def _fake_run(path, config=None, state="finished", evaluated=True):
         (path / "eval" / "summary.csv").write_text("terrain,speed_mean\nflat,0.5\n")
         eval_settings = {"terrains": ["flat"], "steps": 20, "episodes": 2, "checkpoint": "best"}
         (path / "eval" / "eval.json").write_text(json.dumps(eval_settings))
-        (path / "eval" / "flat" / "trace_ep0.npz").write_bytes(b"trace")
-        (path / "eval" / "flat" / "trace_ep1.npz").write_bytes(b"trace")  # not kept
+        (path / "eval" / "flat" / "trace_ep0.npz").write_bytes(_trace_bytes())
+        (path / "eval" / "flat" / "trace_ep1.npz").write_bytes(_trace_bytes())  # not kept
         (path / "eval" / "flat" / "speed.png").write_bytes(b"png")
     write_status(path, state, 120, 120)
     return path
@@ -53,6 +67,11 @@ def test_publish_keeps_the_small_results_only(tmp_path):
     ]
     assert store.state("sac-flat-s0", evaluated=True) == "done"
     assert store.run_dirs() == [dest] and is_store(store.root)
+    # of the trace, what the reports draw, in float32; the joints are left to the actor
+    with np.load(dest / "eval/flat/trace_ep0.npz") as stored:
+        assert "joint_torques" not in stored.files and stored["position"].dtype == np.float32
+    back = Trace.read_npz(dest / "eval/flat/trace_ep0.npz", "flat", 0)
+    assert back.position[-1, 0] == pytest.approx(0.3) and np.isnan(back.joint_torques).all()
     # publishing again replaces the stored run whole, leaving nothing hidden behind
     (run / "metrics.csv").write_text("step,eval_return\n120,-100\n")
     store.publish("sac-flat-s0", run)

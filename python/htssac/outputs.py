@@ -23,7 +23,20 @@ def atomic_savefig(fig: Any, path: str | os.PathLike[str], dpi: int = 110) -> Pa
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
     plt.close(fig)
-    return atomic_write_bytes(path, buf.getvalue())
+    return atomic_write_bytes(path, palette_png(buf.getvalue()))
+
+
+def palette_png(png: bytes) -> bytes:
+    """``png`` re-encoded with a palette of 64 colours: a plot of lines, bars and text
+    looks the same in about a third of the bytes, which matters for the hundreds of
+    figures kept in git under ``docs/``."""
+    from PIL import Image  # matplotlib's own dependency
+
+    with Image.open(io.BytesIO(png)) as image:
+        quantized = image.convert("RGB").quantize(colors=64)
+    out = io.BytesIO()
+    quantized.save(out, format="PNG", optimize=True)
+    return out.getvalue()
 
 
 def pyplot() -> Any:

@@ -59,6 +59,17 @@ _TRACE_PER_STEP = (
 _TRACE_SCALARS = ("fell", "dt", "steps")
 """What a trace file holds (:meth:`Trace.to_npz_bytes`, :meth:`Trace.read_npz`)."""
 
+STORED_TRACE_CHANNELS = ("position", "rpy", "contacts", "body_contact")
+"""What a results store keeps of a trace (``to_npz_bytes(stored=True)``): the channels its
+reports draw, in float32 (7 significant digits: 2 µm at 20 m), a tenth of the full file.
+A run's metrics were measured on the full float64 trace before it was stored; the other
+channels are made again by evaluating the run's stored actor (``htssac evaluate RUN``),
+and the full traces of the runs stored before this rule are in git history
+(docs/experiments/README.md).  Read back, the channels left out are NaN."""
+
+_CHANNEL_WIDTH = {"velocity": 3, "joint_angles": 12, "joint_velocities": 12, "joint_torques": 12}
+"""Columns of the per-step channels a stored trace may lack (the others are 1-D)."""
+
 
 @dataclass
 class Trace:
@@ -151,13 +162,21 @@ class Trace:
         v[: dx.size] = dx
         return v
 
-    def to_npz_bytes(self) -> bytes:
-        """The trace as a compressed ``.npz`` file's bytes (frames left out)."""
+    def to_npz_bytes(self, stored: bool = False) -> bytes:
+        """The trace as a compressed ``.npz`` file's bytes (frames left out); ``stored``:
+        only :data:`STORED_TRACE_CHANNELS`, floats as float32 (what a results store keeps)."""
+        names = [n for n in (*_TRACE_PER_STEP, "body_contact") if getattr(self, n) is not None]
+        if stored:
+            names = [n for n in names if n in STORED_TRACE_CHANNELS]
+        arrays = {name: np.asarray(getattr(self, name)) for name in names}
+        if stored:
+            arrays = {
+                n: a.astype(np.float32) if a.dtype.kind == "f" else a for n, a in arrays.items()
+            }
         buf = io.BytesIO()
         np.savez_compressed(
             buf,
-            **{name: getattr(self, name) for name in _TRACE_PER_STEP},
-            **({} if self.body_contact is None else {"body_contact": self.body_contact}),
+            **arrays,
             fell=np.bool_(self.fell),
             dt=np.float64(self.dt),
             steps=np.int64(self.steps),
@@ -166,25 +185,37 @@ class Trace:
 
     @classmethod
     def read_npz(cls, path: str | os.PathLike[str], terrain: str, episode: int) -> Trace:
-        """The trace :meth:`to_npz_bytes` wrote to ``path``; a ValueError names a file
-        that is not one (missing arrays, unreadable)."""
+        """The trace :meth:`to_npz_bytes` wrote to ``path``, floats as float64; the channels
+        a stored trace leaves out are NaN.  A ValueError names a file that is not a trace
+        (missing arrays, unreadable)."""
         path = Path(path)
         try:
             with np.load(path, allow_pickle=False) as npz:
                 arrays = {name: npz[name] for name in npz.files}
         except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:  # cut short, damaged
             raise ValueError(f"{path} is not a readable trace ({exc})") from None
-        missing = [name for name in (*_TRACE_PER_STEP, *_TRACE_SCALARS) if name not in arrays]
+        required = [n for n in _TRACE_PER_STEP if n in STORED_TRACE_CHANNELS] + [*_TRACE_SCALARS]
+        missing = [name for name in required if name not in arrays]
         if missing:
             raise ValueError(f"{path} is not a trace: it lacks {', '.join(missing)}")
+        rows = arrays["position"].shape[0]
+        per_step = {}
+        for name in _TRACE_PER_STEP:
+            if name in arrays:
+                value = arrays[name]
+                per_step[name] = value.astype(np.float64) if value.dtype.kind == "f" else value
+            else:  # left out of a stored trace
+                shape = (rows, _CHANNEL_WIDTH[name]) if name in _CHANNEL_WIDTH else (rows,)
+                per_step[name] = np.full(shape, np.nan)
+        body_contact = arrays.get("body_contact")
         return cls(
             terrain=terrain,
             episode=int(episode),
             steps=int(arrays["steps"]),
             dt=float(arrays["dt"]),
             fell=bool(arrays["fell"]),
-            **{name: arrays[name] for name in _TRACE_PER_STEP},
-            body_contact=arrays.get("body_contact"),
+            **per_step,
+            body_contact=None if body_contact is None else body_contact.astype(np.float64),
         )
 
 

@@ -4,8 +4,9 @@ A machine here may be replaced between working days, taking its run folders (and
 checkpoints) with it.  A store keeps what outlives it::
 
     STORE/runs/<run>/   config.json, layout.json, metrics.csv, run.json, machines.json,
-                        confirm.json, eval/*.csv|json|md, eval/<terrain>/trace_ep0.npz,
-                        status.json
+                        confirm.json, eval/*.csv|json|md, eval/policy.pt,
+                        eval/<terrain>/trace_ep0.npz (of the trace only the channels
+                        the reports draw: htssac.rollout.STORED_TRACE_CHANNELS), status.json
                         (RESULT_FILES)
     STORE/runs/<run>/   or, for a run reused from another campaign's store: run.json (this
                         campaign's name for it) and reference.json (where its files are)
@@ -39,7 +40,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from htssac.fileio import atomic_write_json
+from htssac.fileio import atomic_write_bytes, atomic_write_json
+from htssac.rollout import Trace
 from htssac.training.run_folder import (
     CONFIG_FILE,
     EVAL_DIR,
@@ -49,6 +51,7 @@ from htssac.training.run_folder import (
     evaluated_checkpoint,
     read_state,
     result_files,
+    trace_file,
 )
 
 RUNS_DIR = "runs"
@@ -200,7 +203,11 @@ class ResultsStore:
         else:
             for rel in result_files(src):  # status.json comes last
                 (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
-                shutil.copy2(src / rel, tmp / rel)
+                if rel.name == trace_file(0):  # kept as what the reports draw
+                    trace = Trace.read_npz(src / rel, rel.parent.name, 0)
+                    atomic_write_bytes(tmp / rel, trace.to_npz_bytes(stored=True))
+                else:
+                    shutil.copy2(src / rel, tmp / rel)
         if run_spec is not None:
             atomic_write_json(tmp / RUN_SPEC_FILE, dict(run_spec))
         if dest.exists():

@@ -69,7 +69,8 @@ RESULT_FILES = (
 """Glob patterns of a run's small results, the status last: what a results store keeps
 (no checkpoint, buffer, TensorBoard log or figure; every figure is rebuilt from these).
 Of the evaluation traces only episode 0's per terrain, the one the plots show: ten runs
-on four terrains would be about 10 MB a run, where every table needs only the CSVs.  The
+on four terrains would be about 10 MB a run, where every table needs only the CSVs; and
+of it a store keeps the channels its reports draw (``htssac.rollout.STORED_TRACE_CHANNELS``).  The
 evaluated actor (``eval/policy.pt``, its weights only: 0.1 to 1 MB) is kept so that a
 stored evaluation can be run again (``htssac evaluate RUN --recheck``)."""
 
