@@ -65,6 +65,19 @@ def test_profiles_and_overrides():
         settings_from_args("quick", {}, ["nokeyvalue"])
 
 
+def test_the_help_describes_each_profile_from_its_table():
+    from htssac.commands.pipeline import DESCRIPTION
+    from htssac.pipeline import PROFILES, describe_profile
+
+    assert describe_profile("paper") == (
+        "'paper': --buffer-steps 10000 --eval-steps 1000 --eval-episodes 3 --gif; "
+        "the recipe as it is"
+    )
+    assert "of the recipe: hidden_sizes = (64, 64)" in describe_profile("quick")
+    for name in PROFILES:
+        assert describe_profile(name) in DESCRIPTION
+
+
 @pytest.mark.parametrize("profile", ["quick", "paper"])
 def test_profiles_train_the_recipe_with_only_their_changes(profile, tmp_path):
     """Every run's config is the recipe `paper` with the profile's listed changes and what
@@ -87,7 +100,8 @@ def test_profiles_train_the_recipe_with_only_their_changes(profile, tmp_path):
 
     layout = tmp_path / "layout.json"
     hts = check(run_config(settings, "hts-sac", layout), {"total_steps", "layout"})
-    assert hts.total_steps == settings.hts_steps and hts.layout == str(layout.resolve())
+    assert hts.steps == (settings.hts_steps or recipe.steps)  # 'paper': the recipe's
+    assert hts.layout == str(layout.resolve())
     assert hts.encoder == "grouped" and hts.policy_average == 0.999  # the recipe's
     sac = check(run_config(settings, "sac", layout), {"algo", "total_steps"})
     assert sac.algo == "sac" and sac.layout is None

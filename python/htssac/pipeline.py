@@ -62,7 +62,7 @@ class PipelineSettings:
     max_delay: int = 10
     grid: str | None = "default"  # "default": θ_c and θ_d around the used values
     # stage 3: training, every run (the collecting SAC too) from the recipe config_path
-    hts_steps: int = 3000
+    hts_steps: int | None = None  # steps of each run; None: the recipe's own budget
     encoder: str | None = None  # HTS-SAC's input network; None: the recipe's
     baselines: tuple[str, ...] = ()
     train_overrides: dict[str, Any] = field(default_factory=dict)  # on top of the recipe
@@ -99,9 +99,8 @@ PROFILES: dict[str, dict[str, Any]] = {
         "eval_steps": 1000,
         "train_overrides": QUICK_TRAIN,
     },
-    "paper": {  # the recipe as it is; only the stages' sizes
+    "paper": {  # the recipe as it is, its budget too; only the other stages' sizes
         "buffer_steps": 10_000,
-        "hts_steps": 150_000,  # the walking budget (docs/learning/): ~45 min on 2 cores
         "eval_steps": 1000,
         "eval_episodes": 3,
         "gif": True,
@@ -109,6 +108,22 @@ PROFILES: dict[str, dict[str, Any]] = {
 }
 """Each profile's changes to :class:`PipelineSettings`; training starts from the recipe
 ``config_path`` in every profile, with the profile's ``train_overrides`` on top."""
+
+
+def describe_profile(profile: str) -> str:
+    """What ``profile`` sets, read from :data:`PROFILES`, as the command line's options
+    and the recipe's keys (``htssac pipeline --help`` shows it)."""
+    changes = PROFILES[profile]
+    options = [
+        f"--{key.replace('_', '-')}" + ("" if value is True else f" {value}")
+        for key, value in changes.items()
+        if key != "train_overrides"
+    ]
+    recipe = changes.get("train_overrides", {})
+    on_top = ", ".join(f"{key} = {value!r}" for key, value in recipe.items())
+    return f"'{profile}': {' '.join(options)}; " + (
+        f"of the recipe: {on_top}" if on_top else "the recipe as it is"
+    )
 
 
 def profile_settings(profile: str) -> PipelineSettings:
@@ -151,9 +166,12 @@ def collect_config(settings: PipelineSettings) -> TrainConfig:
 def run_config(
     settings: PipelineSettings, algo: str, layout_path: str | os.PathLike[str]
 ) -> TrainConfig:
-    """The config of stage 3's run of ``algo`` (``hts_steps`` steps); HTS-SAC trains on
-    the selected layout ``layout_path`` with ``settings.encoder`` if one is given."""
-    fields: dict[str, Any] = {"total_steps": settings.hts_steps}
+    """The config of stage 3's run of ``algo`` (``hts_steps`` steps, or the recipe's);
+    HTS-SAC trains on the selected layout ``layout_path`` with ``settings.encoder`` if one
+    is given."""
+    fields: dict[str, Any] = {}
+    if settings.hts_steps is not None:
+        fields["total_steps"] = settings.hts_steps
     if algo == "hts-sac":
         fields["layout"] = str(Path(layout_path).resolve())
         if settings.encoder is not None:
@@ -224,7 +242,8 @@ def _checked(run: Path, settings: PipelineSettings) -> PipelineSettings:
     check_output_folder(run, "pipeline folder")
     settings = replace(settings, terrains=tuple(parse_terrains(list(settings.terrains))))
     for name in ("buffer_steps", "hts_steps", "eval_steps", "eval_episodes"):
-        positive_int(name, getattr(settings, name))
+        if getattr(settings, name) is not None:
+            positive_int(name, getattr(settings, name))
     bad = [a for a in settings.baselines if a not in ALGOS]
     if bad:
         raise ValueError(f"unknown baseline algorithm(s) {bad}; valid: {list(ALGOS)}")
@@ -345,13 +364,15 @@ def _train(
     t0 = time.perf_counter()
     layout_path = run / "selection" / LAYOUT_FILE
     hows = {}
+    steps = {}
     for algo, folder in runs.items():
-        _say(log, f"      {algo}: {settings.hts_steps} steps")
-        t1 = time.perf_counter()
         config = run_config(settings, algo, layout_path)
+        steps[algo] = config.steps
+        _say(log, f"      {algo}: {steps[algo]} steps")
+        t1 = time.perf_counter()
         hows[algo] = train_or_resume(config, folder, train_fn, log)
         _say(log, f"      {algo}: {hows[algo]} in {time.perf_counter() - t1:.0f} s")
-    _mark(run, "train", time.perf_counter() - t0, runs=hows)
+    _mark(run, "train", time.perf_counter() - t0, runs=hows, steps=steps)
 
 
 def _evaluate(
@@ -495,10 +516,12 @@ def _pipeline_markdown(run: Path, manifest: Mapping[str, Any]) -> str:
             }
         )
     w = manifest["widths"]
+    steps = (manifest["stages"].get("train") or {}).get("steps") or {}
+    trained = ", ".join(f"{algo} {n:,} steps" for algo, n in steps.items()) or "not yet"
     md = [
         f"# htssac pipeline, profile `{s['profile']}`\n\n",
-        f"Seed {s['seed']}; buffer {s['buffer_steps']} transitions; training {s['hts_steps']} steps "
-        f"per run; evaluation {s['eval_episodes']} × {s['eval_steps']} steps on {', '.join(s['terrains'])}.\n\n",
+        f"Seed {s['seed']}; buffer {s['buffer_steps']} transitions; training {trained}; "
+        f"evaluation {s['eval_episodes']} × {s['eval_steps']} steps on {', '.join(s['terrains'])}.\n\n",
         markdown_table(rows, ["stage", "done", "wall time (s)"]),
         f"\nInput width: selection {w['selection_width']}, layout {w['layout_width']}, "
         f"network {w['network_input_width']} (consistent: {w['consistent']}).\n\n",

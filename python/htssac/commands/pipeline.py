@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from htssac.pipeline import PROFILES, describe_profile
+
 from .select import add_threshold_args, thresholds_from_args
 
 HELP = "the paper's flow: SAC buffer, knnmi selection, HTS-SAC training, evaluation, report"
@@ -14,17 +16,17 @@ DESCRIPTION = (
     "policy is evaluated on the terrains; a Markdown report compares the runs. Progress is "
     "printed per stage; re-running the same command skips finished stages and resumes an "
     "interrupted training. Every run trains the recipe 'paper' (or --config) with the "
-    "profile's changes and --set on top. Options left out take the profile's values: "
-    "'quick' (minutes on 2 CPU cores, every artefact): 4000-transition buffer, 15,000 "
-    "HTS-SAC steps with 64×64 nets, 1000-step evaluation on all four terrains; 'paper': "
-    "10,000-transition buffer, 150,000 steps of the recipe as it is (256×256 nets, "
-    "docs/learning/), 3 × 1000-step evaluation with GIFs."
+    "profile's changes and --set on top; options left out take the profile's values. "
+    "'quick' takes minutes on 2 CPU cores and writes every artefact; 'paper' trains the "
+    "recipe's own budget (docs/learning/). "
+    + ". ".join(describe_profile(name) for name in PROFILES)
+    + "."
 )
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="pipeline folder RUN_DIR")
-    parser.add_argument("--profile", choices=["quick", "paper"], default="quick")
+    parser.add_argument("--profile", choices=list(PROFILES), default="quick")
     parser.add_argument("--seed", type=int, default=argparse.SUPPRESS, help="seed of every stage")
     parser.add_argument(
         "--buffer-steps",
