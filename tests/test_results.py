@@ -18,6 +18,17 @@ def test_the_committed_results_page_is_current():
     )
 
 
+DOCS_LIMIT_MB = 30
+"""What docs/ may hold besides the stored actors (issue 45): traces and figures are kept
+small where they are written (htssac.rollout.STORED_TRACE_CHANNELS, outputs.palette_png)."""
+
+
+def test_docs_stay_small_besides_the_stored_actors():
+    files = [p for p in (ROOT / "docs").rglob("*") if p.is_file() and p.suffix != ".pt"]
+    megabytes = sum(p.stat().st_size for p in files) / 1e6
+    assert megabytes <= DOCS_LIMIT_MB, f"docs/ holds {megabytes:.1f} MB besides the actors"
+
+
 def _report(folder: Path, **over) -> None:
     speed = {"method": "HTS-SAC", "flat_mean": 1.5, "flat_n": 3, "slope_mean": 0.4, "slope_n": 3}
     fall = {"method": "HTS-SAC", "flat_mean": 0.1, "slope_mean": 1.0}
