@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 import copy
+import csv
 
 import numpy as np
 import pytest
 import torch
+from tiny_configs import pendulum_config
 
 from htssac.agents import DDPG, PPO, SAC, TD3, ReplayBuffer, make_encoder, mlp
-from htssac.agents.networks import BatchedLinear, EnsembleCritic
+from htssac.agents.networks import BatchedLinear, BatchRenorm, EnsembleCritic
 from htssac.layout import HistoryLayout
+from htssac.training import train
 
 NAMES = ("a", "b", "c", "d")
 
@@ -358,6 +361,285 @@ def test_critic_layer_norm_option():
     torch.testing.assert_close(clone.critic(obs, act), agent.critic(obs, act))
 
 
+# ----- critic options: standard, DroQ, CrossQ ------------------------------------------------
+def _sac(layout, hidden=(16, 16), **kw):
+    return SAC(layout, 2, -np.ones(2), np.ones(2), hidden_sizes=hidden, **kw)
+
+
+def _layer_types(critic):
+    return [type(m).__name__ for m in critic.q]
+
+
+@pytest.mark.parametrize("layer_norm", [False, True])
+def test_standard_critic_is_the_critic_of_before(layer_norm):
+    """``critic="standard"`` (the default) builds the modules, parameter names and initial
+    weights that SAC built before the option existed, so stored checkpoints load."""
+    layout = HistoryLayout.uniform(NAMES, 1)
+    torch.manual_seed(0)
+    default = _sac(layout, critic_layer_norm=layer_norm)
+    torch.manual_seed(0)
+    agent = _sac(layout, critic_layer_norm=layer_norm, critic="standard")
+    block = ["BatchedLinear", *(["LayerNorm"] if layer_norm else []), "ReLU"]
+    assert _layer_types(agent.critic) == [*block, *block, "BatchedLinear"]
+    step = len(block)
+    keys = [f"q.{i}.{p}" for i in (0, step, 2 * step) for p in ("weight", "bias")]
+    assert list(agent.critic.state_dict()) == keys
+    assert list(agent.modules()) == ["actor", "critic", "critic_target"]
+    assert not any(isinstance(m, torch.nn.Dropout) for m in agent.critic.modules())
+    for name, module in agent.modules().items():
+        sd, ref = module.state_dict(), default.modules()[name].state_dict()
+        assert sd.keys() == ref.keys() and all(torch.equal(sd[k], ref[k]) for k in sd)
+    b = _batch(layout)
+    torch.manual_seed(5)
+    out = agent.update(b)
+    torch.manual_seed(5)
+    ref_out = default.update(b)
+    assert all(torch.equal(out[k], ref_out[k]) for k in out)
+
+
+@pytest.mark.parametrize("critic", ["standard", "droq"])
+def test_sac_target_is_polyak_average_with_every_target_critic(critic):
+    layout = HistoryLayout.uniform(NAMES, 1)
+    agent = _sac(layout, (16,), polyak=0.9, critic=critic)
+    t0 = [p.clone() for p in agent.critic_target.parameters()]
+    agent.update(_batch(layout))
+    for t_old, t_new, p in zip(
+        t0, agent.critic_target.parameters(), agent.critic.parameters(), strict=True
+    ):
+        torch.testing.assert_close(t_new, 0.9 * t_old + 0.1 * p)
+
+
+def test_droq_critic_is_dropout_then_layer_norm_in_each_hidden_layer():
+    layout = HistoryLayout.uniform(NAMES, 1)
+    agent = _sac(layout, (32, 32), critic="droq", critic_dropout=0.2)
+    block = ["BatchedLinear", "Dropout", "LayerNorm", "ReLU"]
+    assert _layer_types(agent.critic) == [*block, *block, "BatchedLinear"]
+    assert all(m.p == 0.2 for m in agent.critic.q if isinstance(m, torch.nn.Dropout))
+    assert _layer_types(agent.critic_target) == _layer_types(agent.critic)
+    assert not any(isinstance(m, torch.nn.Dropout) for m in agent.actor.modules())
+    obs, act = torch.randn(64, layout.width), torch.rand(64, 2) * 2 - 1
+    with torch.no_grad():
+        assert not torch.equal(agent.critic(obs, act), agent.critic(obs, act))  # train mode
+        agent.critic.eval()
+        torch.testing.assert_close(agent.critic(obs, act), agent.critic(obs, act), rtol=0, atol=0)
+        agent.critic.train()
+    out = agent.update(_batch(layout))
+    assert all(torch.isfinite(v) for v in out.values()) and agent.critic.training
+
+
+def test_droq_without_dropout_is_the_layer_norm_critic():
+    layout = HistoryLayout.uniform(NAMES, 1)
+    torch.manual_seed(2)
+    droq = _sac(layout, critic="droq", critic_dropout=0.0)
+    torch.manual_seed(2)
+    layer_norm = _sac(layout, critic_layer_norm=True)
+    assert _layer_types(droq.critic) == _layer_types(layer_norm.critic)
+    b = _batch(layout)
+    torch.manual_seed(5)
+    out = droq.update(b)
+    torch.manual_seed(5)
+    ref = layer_norm.update(b)
+    assert all(torch.equal(out[k], ref[k]) for k in out)
+
+
+def _renorms(critic):
+    return [m for m in critic.modules() if isinstance(m, BatchRenorm)]
+
+
+def test_batch_renorm_is_batch_norm_during_its_warm_up():
+    torch.manual_seed(0)
+    brn, bn = BatchRenorm(5, warmup=3), torch.nn.BatchNorm1d(5, eps=1e-3, momentum=0.01)
+    with torch.no_grad():
+        brn.weight.uniform_(0.5, 2.0)
+        brn.bias.uniform_(-1.0, 1.0)
+        bn.weight.copy_(brn.weight[0])
+        bn.bias.copy_(brn.bias[0])
+    for _ in range(3):
+        x = 3 * torch.randn(32, 5) + 2
+        torch.testing.assert_close(brn(x), bn(x))
+        torch.testing.assert_close(brn.running_mean[0], bn.running_mean)
+        torch.testing.assert_close(brn.running_var[0], bn.running_var)
+    assert int(brn.steps) == 3
+    brn.eval()
+    bn.eval()
+    x = torch.randn(7, 5)
+    torch.testing.assert_close(brn(x), bn(x))
+
+
+def test_batch_renorm_after_warm_up_normalises_with_the_running_statistics():
+    """Within the bounds the train-mode output is ``(x − μ) / σ`` of the running
+    statistics (what eval mode gives), with gradients of the batch-normalised form;
+    outside them r and d are clipped to r_max = 3 and d_max = 5."""
+    torch.manual_seed(1)
+    brn = BatchRenorm(4, warmup=0)
+    with torch.no_grad():
+        brn.running_mean.fill_(0.5)
+        brn.running_var.fill_(2.0)
+    x = (torch.randn(64, 4) + 0.7).requires_grad_(True)
+    brn.eval()
+    expected = brn(x).detach()
+    brn.train()
+    out = brn(x)
+    torch.testing.assert_close(out, expected)
+    # r and d are constants for autograd: the gradient is r times batch norm's
+    mean, std = x.mean(0), (x.var(0, unbiased=False) + brn.eps).sqrt()
+    r = (std / (2.0 + brn.eps) ** 0.5).detach()
+    g = torch.randn(64, 4)
+    (grad,) = torch.autograd.grad(out, x, g)
+    (ref,) = torch.autograd.grad((x - mean) / std * r, x, g)
+    torch.testing.assert_close(grad, ref)
+    with torch.no_grad():  # running statistics far from the batch: clipped corrections
+        brn.running_mean.fill_(-100.0)
+        brn.running_var.fill_(1e-6)
+        x = torch.randn(64, 4)
+        plain = (x - x.mean(0)) / (x.var(0, unbiased=False) + brn.eps).sqrt()
+        torch.testing.assert_close(brn(x), plain * 3.0 + 5.0)
+
+
+def test_batch_renorm_keeps_statistics_per_ensemble_member():
+    brn = BatchRenorm(3, ensemble=2, warmup=10, momentum=1.0)
+    x = torch.stack([torch.randn(50, 3), 10 + torch.randn(50, 3)])
+    out = brn(x)
+    assert out.shape == (2, 50, 3) and brn.running_mean.shape == (2, 1, 3)
+    torch.testing.assert_close(brn.running_mean, x.mean(1, keepdim=True))
+    torch.testing.assert_close(out.mean(1), torch.zeros(2, 3), rtol=0, atol=1e-5)
+
+
+def test_crossq_critic_has_batch_renorm_and_no_target_network():
+    layout = HistoryLayout(NAMES, (3, 1, 2, 1))
+    agent = _sac(layout, (32, 32), critic="crossq", encoder="grouped")
+    block = ["BatchedLinear", "ReLU", "BatchRenorm"]
+    assert _layer_types(agent.critic) == ["BatchRenorm", *block, *block, "BatchedLinear"]
+    assert agent.critic_target is None and agent._targets == []
+    assert list(agent.modules()) == ["actor", "critic"]
+    assert list(agent.state_dict()["modules"]) == ["actor", "critic"]
+    assert not any(isinstance(m, BatchRenorm) for m in agent.actor.modules())
+
+
+def test_crossq_update_moves_the_running_statistics_and_a_checkpoint_keeps_them():
+    layout = HistoryLayout(NAMES, (3, 1, 2, 1))
+    agent = _sac(layout, critic="crossq", critic_renorm_warmup=2)
+    before = {k: v.clone() for k, v in agent.critic.state_dict().items() if "running" in k}
+    for _ in range(4):
+        out = agent.update(_batch(layout))
+    assert all(torch.isfinite(v) for v in out.values())
+    saved = agent.state_dict()["modules"]["critic"]
+    assert before and all(not torch.equal(v, saved[k]) for k, v in before.items())
+    # one train-mode pass per update: the actor's loss reads the running statistics
+    assert [int(m.steps) for m in _renorms(agent.critic)] == [4, 4, 4]
+    clone = _sac(layout, critic="crossq", critic_renorm_warmup=2)
+    obs, act = torch.randn(9, layout.width), torch.rand(9, 2) * 2 - 1
+    agent.critic.eval()
+    clone.critic.eval()
+    with torch.no_grad():
+        assert not torch.allclose(clone.critic(obs, act), agent.critic(obs, act))
+        clone.load_state_dict(agent.state_dict())
+        torch.testing.assert_close(clone.critic(obs, act), agent.critic(obs, act))
+    for mine, theirs in zip(_renorms(agent.critic), _renorms(clone.critic), strict=True):
+        assert int(mine.steps) == int(theirs.steps) == 4
+        torch.testing.assert_close(mine.running_var, theirs.running_var)
+
+
+@pytest.mark.parametrize("warmup", [0, 100])
+def test_crossq_update_applies_the_joint_pass_target_and_losses(warmup):
+    """CrossQ's critic gradient equals the loss of one train-mode pass over the joint
+    batch, with the next-state half stopped from the gradient; the actor's loss reads
+    the stepped critic in eval mode."""
+    layout = HistoryLayout(NAMES, (3, 1, 2, 1))
+    torch.manual_seed(0)
+    agent = _sac(layout, (32, 32), critic="crossq", alpha=0.3, critic_renorm_warmup=warmup)
+    for _ in range(2):  # running statistics away from their initial values
+        agent.update(_batch(layout, seed=7))
+    ref = copy.deepcopy(agent)
+    alone = copy.deepcopy(agent.critic)
+    seen = _recording_steps(agent)
+    b = _batch(layout, n=64)
+    torch.manual_seed(10)
+    out = agent.update(b)
+
+    torch.manual_seed(10)
+    alpha = ref.log_alpha.detach().exp()
+    with torch.no_grad():
+        a2, logp2 = _textbook_sample(ref.actor, b.next_obs)
+    both = ref.critic(torch.cat([b.obs, b.next_obs]), torch.cat([b.act, a2]))
+    q, q_next = both[:, : len(b.obs)], both[:, len(b.obs) :]
+
+    def loss(q_next):
+        y = b.rew + ref.gamma * (1 - b.terminated) * (q_next.min(0).values - alpha * logp2)
+        return ((q[0] - y) ** 2).mean() + ((q[1] - y) ** 2).mean()
+
+    params = list(ref.critic.parameters())
+    grads = torch.autograd.grad(loss(q_next.detach()), params, retain_graph=True)
+    through_next = torch.autograd.grad(loss(q_next), params)
+    torch.testing.assert_close(out["q_loss"], loss(q_next).detach(), rtol=1e-4, atol=1e-5)
+    for g, g_ref in zip(seen[: len(grads)], grads, strict=True):
+        torch.testing.assert_close(g, g_ref, rtol=1e-4, atol=1e-6)
+    # a gradient through the next-state half would be another one
+    assert any(not torch.allclose(g, g_bad) for g, g_bad in zip(seen, through_next))
+    if warmup:  # batch norm: the statistics of (s, a) alone would give other values
+        with torch.no_grad():
+            assert not torch.allclose(alone(b.obs, b.act), q, atol=1e-3)
+
+    ref.critic.load_state_dict(agent.critic.state_dict())
+    ref.critic.eval()
+    with torch.no_grad():
+        a, logp = _textbook_sample(ref.actor, b.obs)
+        pi_loss = (alpha * logp - ref.critic(b.obs, a).min(0).values).mean()
+    torch.testing.assert_close(out["pi_loss"], pi_loss, rtol=1e-4, atol=1e-5)
+    assert agent.critic.training  # back in train mode for the next update
+
+
+@pytest.mark.parametrize("critic", ["droq", "crossq"])
+def test_bf16_precision_with_each_critic(critic):
+    layout = HistoryLayout(NAMES, (3, 1, 2, 1))
+    agent = _sac(layout, (32, 32), precision="bf16", critic=critic, critic_renorm_warmup=1)
+    for _ in range(3):
+        out = agent.update(_batch(layout))
+    assert out["q_loss"].dtype == torch.float32 and torch.isfinite(out["q_loss"])
+    assert all(p.dtype == torch.float32 for p in agent.critic.parameters())
+    assert all(torch.isfinite(m.running_var).all() for m in _renorms(agent.critic))
+
+
+def test_the_config_passes_the_critic_options_to_sac():
+    from htssac.training.factory import build_agent
+
+    layout = HistoryLayout.uniform(NAMES, 1)
+    space = type("Box", (), {"shape": (2,), "low": -np.ones(2), "high": np.ones(2)})
+    droq = build_agent(pendulum_config(critic="droq", critic_dropout=0.3), layout, space, "cpu")
+    assert [m.p for m in droq.critic.modules() if isinstance(m, torch.nn.Dropout)] == [0.3] * 2
+    cfg = pendulum_config(critic="crossq", critic_renorm_warmup=7)
+    crossq = build_agent(cfg, layout, space, "cpu")
+    assert crossq.critic_target is None
+    assert [m.warmup for m in _renorms(crossq.critic)] == [7, 7, 7]
+    standard = build_agent(pendulum_config(), layout, space, "cpu")
+    assert standard.critic_kind == "standard" and standard.critic_target is not None
+
+
+@pytest.mark.parametrize(
+    "options", [{"critic": "droq", "utd": 4.0}, {"critic": "crossq", "critic_renorm_warmup": 30}]
+)
+def test_a_short_pendulum_run_with_each_critic(tmp_path, monkeypatch, options):
+    """Train, checkpoint and resume with the option: finite losses, and the checkpoint
+    holds the critic's own state (target networks, or BatchRenorm statistics)."""
+    calls = []
+    update = SAC.update
+    monkeypatch.setattr(SAC, "update", lambda self, b: calls.append(1) or update(self, b))
+    cfg = pendulum_config(**options)
+    train(cfg, tmp_path / "run")
+    train(cfg.with_overrides({"total_steps": 180}), tmp_path / "run", resume=True)
+    rows = list(csv.DictReader(open(tmp_path / "run" / "metrics.csv")))
+    assert len(rows) == 3
+    assert all(np.isfinite(float(r[k])) for r in rows for k in ("q_loss", "pi_loss"))
+    saved = torch.load(tmp_path / "run" / "checkpoints" / "latest.pt", weights_only=False)
+    modules = saved["agent"]["modules"]
+    if options["critic"] == "crossq":
+        assert "critic_target" not in modules
+        steps = [v for k, v in modules["critic"].items() if k.endswith(".steps")]
+        assert len(steps) == 3 and all(int(s) == len(calls) for s in steps)  # resumed count
+    else:
+        assert modules["critic_target"].keys() == modules["critic"].keys()
+
+
 @pytest.mark.parametrize(
     "cls, kw, match",
     [
@@ -368,6 +650,11 @@ def test_critic_layer_norm_option():
         (SAC, {"act_low": np.array([1.0]), "act_high": np.array([-1.0])}, "below act_high"),
         (SAC, {"gamma": 2.0}, "gamma"),
         (SAC, {"polyak": 1.5}, "polyak"),
+        (SAC, {"critic": "redq"}, "unknown critic 'redq'"),
+        (SAC, {"critic": "droq", "critic_dropout": 1.0}, r"critic_dropout must be in \[0, 1\)"),
+        (SAC, {"critic": "crossq", "critic_layer_norm": True}, "not of 'crossq'"),
+        (SAC, {"critic": "droq", "critic_layer_norm": True}, "not of 'droq'"),
+        (SAC, {"critic": "crossq", "critic_renorm_warmup": -1}, "critic_renorm_warmup"),
         (SAC, {"act_dim": 0}, "act_dim"),
         (SAC, {"device": "tpu"}, "unknown device"),
         (SAC, {"layout": None}, "HistoryLayout"),

@@ -276,6 +276,7 @@ def _snapshot(run: Path) -> dict[str, bytes]:
         ({"seed": 3}, r"cannot change \['seed'\]"),
         ({"env_options": {"g": 5.0}}, r"cannot change \['env_options'\]"),
         ({"policy_average": 0.9}, r"cannot change \['policy_average'\]"),
+        ({"critic": "droq"}, r"cannot change \['critic'\]"),
         ({"total_steps": 100}, "already at step 200, beyond total_steps=100"),
         ({"lr": float("nan")}, "lr must be finite"),
     ],
@@ -435,6 +436,42 @@ def test_config_types_are_strict_in_files_and_checked_in_python(tmp_path):
         TrainConfig.from_dict([])  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="TrainConfig or a dict"):
         train("not a config", tmp_path / "r")  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        ({"critic": "redq"}, r"unknown critic 'redq'; expected one of \('standard', 'droq'"),
+        ({"critic": 3}, "config key 'critic': bad value 3"),
+        ({"algo": "td3", "critic": "droq"}, "critic 'droq' is a SAC option; algo is 'td3'"),
+        ({"algo": "ddpg", "critic": "crossq"}, "critic 'crossq' is a SAC option; algo is 'ddpg'"),
+        ({"algo": "ppo", "critic": "droq"}, "critic 'droq' is a SAC option; algo is 'ppo'"),
+        ({"critic": "crossq", "critic_layer_norm": True}, "standard critic, not of 'crossq'"),
+        ({"critic": "droq", "critic_layer_norm": True}, "standard critic, not of 'droq'"),
+        ({"critic": "droq", "critic_dropout": 1.0}, r"critic_dropout must be in \[0, 1\), got 1.0"),
+        ({"critic_dropout": -0.1}, r"critic_dropout must be in \[0, 1\), got -0.1"),
+        ({"critic_dropout": float("nan")}, "critic_dropout must be finite"),
+        ({"critic_renorm_warmup": -1}, "critic_renorm_warmup must be >= 0, got -1"),
+        ({"critic_renorm_warmup": 1.5}, "config key 'critic_renorm_warmup': bad value 1.5"),
+    ],
+)
+def test_bad_critic_options_are_refused_naming_the_value(kw, match):
+    with pytest.raises(ValueError, match=match):
+        quick(**kw).validate()
+
+
+def test_configs_without_the_critic_keys_are_the_standard_critic():
+    """A config.json stored before the critic option loads unchanged; --set reaches it."""
+    old = quick().to_dict()
+    for key in ("critic", "critic_dropout", "critic_renorm_warmup"):
+        del old[key]
+    loaded = TrainConfig.from_dict(old).validate()
+    assert loaded == quick() and loaded.critic == "standard" and not loaded.critic_layer_norm
+    for algo in ("td3", "ddpg"):  # their configs keep validating with the default
+        quick(algo=algo).validate()
+    cfg = TrainConfig().with_overrides({"critic": "crossq", "critic-renorm-warmup": "500"})
+    assert cfg.critic == "crossq" and cfg.critic_renorm_warmup == 500
+    assert TrainConfig().with_overrides({"critic_dropout": "0.1"}).critic_dropout == 0.1
 
 
 def test_a_run_folder_in_use_is_refused(tmp_path):

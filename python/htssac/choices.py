@@ -1,5 +1,5 @@
 """The small vocabularies that several layers name: algorithms, input networks, precisions,
-checkpoints.
+critics, checkpoints.
 
 Torch-free, so that the configuration and the command line can check a value without
 importing the agents.
@@ -18,6 +18,11 @@ ENCODERS: tuple[str, ...] = ("flat", "grouped")
 
 PRECISIONS: tuple[str, ...] = ("fp32", "bf16")
 """Precisions of the off-policy updates (``bf16``: autocast products)."""
+
+CRITICS: tuple[str, ...] = ("standard", "droq", "crossq")
+"""SAC critics (:class:`htssac.agents.SAC`): twin MLPs with target networks; DroQ's
+(dropout and layer norm, target networks); CrossQ's (batch renormalisation, no target
+networks)."""
 
 TERRAIN_NAMES: tuple[str, ...] = ("flat", "slope", "stairs", "rough")
 """The Laikago's terrains (:mod:`htssac.envs.terrain`), in the order reports list them."""

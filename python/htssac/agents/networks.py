@@ -1,7 +1,8 @@
 """Networks shared by every algorithm: the one MLP builder and the history encoders.
 
 * :func:`mlp` builds every multilayer perceptron; with ``ensemble=E`` it builds ``E``
-  independent MLPs evaluated in one batched pass (fused twin critics).
+  independent MLPs evaluated in one batched pass (fused twin critics); the critic options
+  (layer norm, DroQ's dropout, CrossQ's :class:`BatchRenorm`) are its arguments.
 * :func:`make_encoder` builds the heterogeneous time-series input network of HTS-SAC:
   ``"flat"`` concatenates the history vector as it is; ``"grouped"`` runs one temporal
   encoder per :class:`~htssac.layout.LayoutGroup` (channels that share a history length)
@@ -17,6 +18,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from htssac.checks import in_range, integer, number
 from htssac.choices import ENCODERS
 from htssac.layout import HistoryLayout
 
@@ -49,6 +51,72 @@ class BatchedLinear(nn.Module):
         return f"ensemble={self.ensemble}, in={self.in_features}, out={self.out_features}"
 
 
+class BatchRenorm(nn.Module):
+    """Batch renormalisation (Ioffe 2017) over the batch axis, CrossQ's critic layer.
+
+    Input ``(B, F)``, or ``(E, B, F)`` for an ensemble of ``E`` members, each with its own
+    statistics and affine ``γ, β`` (shape ``(E, 1, F)``).  Train mode normalises with the
+    batch, ``x̂ = (x − μ_B) / σ_B · r + d`` with the stop-gradient corrections
+    ``r = clip(σ_B / σ, 1/r_max, r_max)`` and ``d = clip((μ_B − μ) / σ, −d_max, d_max)``
+    (μ, σ² the running statistics): unclipped, ``x̂ = (x − μ) / σ``, so that a training
+    batch and the running statistics eval mode uses give the same output.  Then the
+    running statistics move, ``μ ← (1 − m) μ + m μ_B`` (unbiased batch variance for σ²,
+    torch's convention), and ``γ x̂ + β`` is returned.
+
+    The warm-up is kept simple, as CrossQ's authors' code does it: for the first ``warmup``
+    train-mode calls ``r = 1, d = 0``, plain batch norm while the running statistics are
+    still young, then the fixed bounds ``r_max = 3, d_max = 5`` (Ioffe ramps the bounds
+    up instead).  The call counter is a buffer, as are the statistics, so a checkpoint
+    (``state_dict``) keeps them.  Statistics are computed in fp32 under bf16 autocast.
+    """
+
+    def __init__(
+        self,
+        num_features: int,
+        ensemble: int | None = None,
+        warmup: int = 100_000,
+        momentum: float = 0.01,
+        eps: float = 1e-3,
+        r_max: float = 3.0,
+        d_max: float = 5.0,
+    ) -> None:
+        super().__init__()
+        self.warmup = integer("warmup", warmup, 0)
+        self.momentum = in_range("momentum", momentum, 0.0, 1.0, low_open=True)
+        self.eps = number("eps", eps, 0.0, strict=True)
+        self.r_max, self.d_max = number("r_max", r_max, 1.0), number("d_max", d_max, 0.0)
+        shape = (1, num_features) if ensemble is None else (ensemble, 1, num_features)
+        self.weight = nn.Parameter(torch.ones(shape))
+        self.bias = nn.Parameter(torch.zeros(shape))
+        self.register_buffer("running_mean", torch.zeros(shape))
+        self.register_buffer("running_var", torch.ones(shape))
+        self.register_buffer("steps", torch.zeros((), dtype=torch.long))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = x.float()
+        if not self.training:
+            x_hat = (x - self.running_mean) * torch.rsqrt(self.running_var + self.eps)
+            return x_hat * self.weight + self.bias
+        mean = x.mean(-2, keepdim=True)
+        var = x.var(-2, keepdim=True, correction=0)
+        std = (var + self.eps).sqrt()
+        with torch.no_grad():
+            running_std = (self.running_var + self.eps).sqrt()
+            # torch.where, not an if: no device-to-host sync on the step counter
+            warm = self.steps >= self.warmup
+            r = (std / running_std).clamp(1.0 / self.r_max, self.r_max)
+            d = ((mean - self.running_mean) / running_std).clamp(-self.d_max, self.d_max)
+            r, d = torch.where(warm, r, 1.0), torch.where(warm, d, 0.0)
+            n = x.shape[-2]
+            self.running_mean.lerp_(mean, self.momentum)
+            self.running_var.lerp_(var * (n / max(n - 1, 1)), self.momentum)
+            self.steps += 1
+        return ((x - mean) / std * r + d) * self.weight + self.bias
+
+    def extra_repr(self) -> str:
+        return f"{tuple(self.weight.shape)}, warmup={self.warmup}, momentum={self.momentum}"
+
+
 def mlp(
     in_dim: int,
     hidden_sizes: Sequence[int],
@@ -57,28 +125,45 @@ def mlp(
     output_activation: type[nn.Module] | None = None,
     ensemble: int | None = None,
     layer_norm: bool = False,
+    dropout: float = 0.0,
+    renorm_warmup: int | None = None,
 ) -> nn.Sequential:
     """The one MLP builder: ``in → hidden_sizes... → out`` with ``activation`` between.
 
     ``ensemble=E`` gives ``E`` independent MLPs in one module (output ``(E, B, out)``).
-    ``layer_norm`` puts a LayerNorm after every hidden linear layer, before the activation
-    (the critic regularisation of DroQ and of Walk in the Park).  It has no gain and bias
-    of its own, so that ensemble members share nothing; the next linear layer scales.
+    After every hidden linear layer, before the activation, in this order:
+
+    * ``dropout`` > 0: a Dropout of that rate (DroQ);
+    * ``layer_norm``: a LayerNorm (DroQ, Walk in the Park).  It has no gain and bias of
+      its own, so that ensemble members share nothing; the next linear layer scales.
+
+    ``renorm_warmup=N`` puts a :class:`BatchRenorm` (warm-up of ``N`` calls) on the input,
+    which must then be ``(B, in)``, and after every hidden activation: CrossQ's critic,
+    with its authors' placement (linear, activation, batch renormalisation).
+
+    With the defaults the layers are ``Linear, activation, …, Linear``.
     """
     sizes = [int(in_dim), *(int(h) for h in hidden_sizes), int(out_dim)]
     layers: list[nn.Module] = []
+    if renorm_warmup is not None:  # CrossQ normalises the (shared) input as well
+        layers.append(BatchRenorm(sizes[0], warmup=renorm_warmup))
     for i in range(len(sizes) - 1):
         if ensemble is None:
             layers.append(nn.Linear(sizes[i], sizes[i + 1]))
         else:
             layers.append(BatchedLinear(ensemble, sizes[i], sizes[i + 1]))
-        if i < len(sizes) - 2 and layer_norm:
+        if i == len(sizes) - 2:
+            if output_activation is not None:
+                layers.append(output_activation())
+            continue
+        if dropout:
+            layers.append(nn.Dropout(dropout))
+        if layer_norm:
             layers.append(nn.LayerNorm(sizes[i + 1], elementwise_affine=False))
-        if i < len(sizes) - 2:
-            # in-place ReLU saves one activation-sized allocation per layer
-            layers.append(activation(inplace=True) if activation is nn.ReLU else activation())
-        elif output_activation is not None:
-            layers.append(output_activation())
+        # in-place ReLU saves one activation-sized allocation per layer
+        layers.append(activation(inplace=True) if activation is nn.ReLU else activation())
+        if renorm_warmup is not None:
+            layers.append(BatchRenorm(sizes[i + 1], ensemble, warmup=renorm_warmup))
     return nn.Sequential(*layers)
 
 
@@ -218,10 +303,20 @@ class EnsembleCritic(nn.Module):
 
     The history encoder (identity for ``"flat"``) is shared by the members: it is the
     feature extractor, the members are the trunks (twin critics for SAC/TD3, ``E = 1`` for
-    DDPG).  ``layer_norm``: see :func:`mlp`.
+    DDPG).  ``layer_norm``, ``dropout``, ``renorm_warmup``: see :func:`mlp`.
     """
 
-    def __init__(self, layout, act_dim, hidden_sizes, ensemble=2, encoder="flat", layer_norm=False):
+    def __init__(
+        self,
+        layout,
+        act_dim,
+        hidden_sizes,
+        ensemble=2,
+        encoder="flat",
+        layer_norm=False,
+        dropout=0.0,
+        renorm_warmup=None,
+    ):
         super().__init__()
         self.encoder = make_encoder(layout, encoder)
         self.q = mlp(
@@ -230,6 +325,8 @@ class EnsembleCritic(nn.Module):
             1,
             ensemble=ensemble,
             layer_norm=layer_norm,
+            dropout=dropout,
+            renorm_warmup=renorm_warmup,
         )
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:

@@ -21,7 +21,7 @@ except ModuleNotFoundError:  # Python 3.10
 
 from htssac import ENV_ID
 from htssac.checks import is_integer
-from htssac.choices import ALGOS, ENCODERS, PRECISIONS, SAC_FAMILY
+from htssac.choices import ALGOS, CRITICS, ENCODERS, PRECISIONS, SAC_FAMILY
 from htssac.fileio import atomic_write_json, read_json_file, read_toml
 
 
@@ -104,6 +104,14 @@ class TrainConfig:
     auto_entropy: bool = True
     target_entropy: float | None = None
     critic_layer_norm: bool = False  # SAC family: LayerNorm after each hidden critic layer
+    # SAC family: "standard" (as above), "droq" (dropout + layer norm in each hidden critic
+    # layer, target networks; meant with a high utd, e.g. 20) or "crossq" (BatchRenorm in
+    # the critic, no target networks; polyak unused): htssac.agents.sac
+    critic: str = "standard"
+    critic_dropout: float = 0.01  # droq: the dropout rate, in [0, 1)
+    # crossq: critic updates during which BatchRenorm is plain batch norm (then r_max = 3,
+    # d_max = 5)
+    critic_renorm_warmup: int = 100_000
     # replay agents: evaluate and save an average of the actor's weights, updated
     # θ̄ ← ρ θ̄ + (1 − ρ) θ after every update (ρ = policy_average; 0: the actor itself)
     policy_average: float = 0.0
@@ -297,6 +305,7 @@ class TrainConfig:
             raise ValueError("policy_average is an option of the replay agents; algo is 'ppo'")
         if self.critic_layer_norm and self.algo not in SAC_FAMILY:
             raise ValueError(f"critic_layer_norm is a SAC option; algo is {self.algo!r}")
+        self._validate_critic()
         if self.algo == "hts-sac" and not self.layout:
             raise ValueError("hts-sac needs a layout: pass --layout layout.json")
         if self.layout and not Path(self.layout).is_file():
@@ -328,6 +337,26 @@ class TrainConfig:
                 f"replay_size ({self.replay_size}) must be at least batch_size ({self.batch_size})"
             )
         return self
+
+    def _validate_critic(self) -> None:
+        """The SAC critic options: one ValueError naming the bad value."""
+        if self.critic not in CRITICS:
+            raise ValueError(f"unknown critic {self.critic!r}; expected one of {CRITICS}")
+        if self.critic != "standard" and self.algo not in SAC_FAMILY:
+            raise ValueError(
+                f"critic {self.critic!r} is a SAC option; algo is {self.algo!r} "
+                f"(use critic = 'standard', or an algo of {SAC_FAMILY})"
+            )
+        if self.critic != "standard" and self.critic_layer_norm:
+            raise ValueError(
+                f"critic_layer_norm is an option of the standard critic, not of "
+                f"{self.critic!r} (droq has its layer norm already, crossq normalises "
+                "with BatchRenorm)"
+            )
+        if not 0.0 <= self.critic_dropout < 1.0:
+            raise ValueError(f"critic_dropout must be in [0, 1), got {self.critic_dropout}")
+        if self.critic_renorm_warmup < 0:
+            raise ValueError(f"critic_renorm_warmup must be >= 0, got {self.critic_renorm_warmup}")
 
 
 def _parse(value: Any) -> Any:

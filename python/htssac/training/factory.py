@@ -39,7 +39,9 @@ def build_agent(config: TrainConfig, layout: HistoryLayout, act_space, device: t
         return SAC(
             layout, a_dim, low, high, alpha=config.alpha, **off_policy,
             auto_entropy=config.auto_entropy, target_entropy=config.target_entropy,
-            critic_layer_norm=config.critic_layer_norm, **common,
+            critic_layer_norm=config.critic_layer_norm, critic=config.critic,
+            critic_dropout=config.critic_dropout,
+            critic_renorm_warmup=config.critic_renorm_warmup, **common,
         )  # fmt: skip
     if config.algo == "td3":
         return TD3(
