@@ -354,6 +354,24 @@ def test_control_rate_options() -> None:
         ({"xy_channels": "gps"}, "xy_channels"),
         ({"action_filter_hz": 0.0}, "action_filter_hz"),
         ({"action_filter_hz": "fast"}, "action_filter_hz"),
+        ({"friction_range": (1.0, 0.5)}, "friction_range must have low <= high"),
+        ({"friction_range": (-0.1, 1.0)}, "friction_range must lie in"),
+        ({"friction_range": (0.5, 11.0)}, "friction_range must lie in"),
+        ({"friction_range": (0.5, float("nan"))}, "friction_range must be finite"),
+        ({"friction_range": 0.5}, "friction_range must be a"),
+        ({"friction_range": (0.5, 0.7, 0.9)}, "friction_range must be a"),
+        ({"added_mass_range": (1.0, -1.0)}, "added_mass_range must have low <= high"),
+        ({"added_mass_range": (float("-inf"), 1.0)}, "added_mass_range must be finite"),
+        ({"added_mass_range": ("1", 2.0)}, "added_mass_range must be a number"),
+        ({"robot": "a1", "added_mass_range": (-5.0, 0.0)}, "added_mass_range .*positive mass"),
+        ({"push_interval_s": 0.0, "push_velocity": 1.0}, "push_interval_s must be > 0"),
+        ({"push_interval_s": -2.0, "push_velocity": 1.0}, "push_interval_s must be > 0"),
+        ({"push_interval_s": 0.005, "push_velocity": 1.0}, "push_interval_s must be at least"),
+        ({"push_interval_s": float("nan"), "push_velocity": 1.0}, "push_interval_s"),
+        ({"push_interval_s": 1.0, "push_velocity": 0.0}, "push_velocity must be > 0"),
+        ({"push_interval_s": 1.0, "push_velocity": float("inf")}, "push_velocity"),
+        ({"push_interval_s": 1.0}, "push_interval_s and push_velocity go together"),
+        ({"push_velocity": 1.0}, "push_interval_s and push_velocity go together"),
     ],
 )
 def test_bad_options_raise(kwargs: dict, match: str) -> None:
@@ -474,3 +492,163 @@ def test_latency_and_noise_options_change_the_run() -> None:
     assert np.all(diff[:, 33:] == 0)  # contacts are never noisy
     # The true state in info does not depend on the noise.
     assert np.allclose(noisy["info"][-1]["base_position"], base["info"][-1]["base_position"])
+
+
+# ----- domain randomisation and pushes (issue 43) ------------------------------------------------
+def _friction(env: LaikagoEnv) -> tuple[list[float], list[float]]:
+    """The lateral friction PyBullet holds for every terrain body and every foot link."""
+    c = env._client
+    ground = [c.getDynamicsInfo(b, -1)[1] for b in env._terrain_bodies]
+    feet = [c.getDynamicsInfo(env._robot, link)[1] for link in env._toes + list(env._shin_index)]
+    return ground, feet
+
+
+def test_friction_range_draws_the_foot_terrain_friction_at_every_reset() -> None:
+    # stairs: several terrain bodies, every one of which must get the draw
+    env = LaikagoEnv(terrain="stairs", friction_range=[0.5, 1.25])
+    assert env.options.friction_range == (0.5, 1.25)  # a TOML list becomes a pair
+
+    def episodes(e: LaikagoEnv) -> list[float]:
+        drawn = []
+        for k in range(5):
+            _, info = e.reset(seed=3) if k == 0 else e.reset()
+            mu = info["friction"]
+            ground, feet = _friction(e)
+            assert len(ground) > 1 and 0.5 <= mu <= 1.25
+            assert ground == pytest.approx([mu] * len(ground), abs=1e-12)
+            assert feet == pytest.approx([1.0] * 8)  # Bullet multiplies: a foot contact has mu
+            *_, info = e.step(np.zeros(12))
+            assert info["friction"] == mu  # one draw per episode
+            drawn.append(mu)
+        return drawn
+
+    drawn = episodes(env)
+    assert len(set(drawn)) == 5  # differs between resets
+    # the same seed draws the same frictions (the env's own np_random)
+    again = LaikagoEnv(terrain="stairs", friction_range=(0.5, 1.25))
+    assert episodes(again) == drawn
+    # off (the default): nothing is drawn or touched
+    plain = LaikagoEnv(terrain="stairs")
+    assert plain.reset(seed=3)[1]["friction"] is None
+    ground, feet = _friction(plain)
+    assert ground == [1.0] * len(plain._terrain_bodies) and feet == [1.0] * 8  # URDF, terrain
+    for e in (env, again, plain):
+        e.close()
+
+
+def test_friction_acts_on_the_motion() -> None:
+    acts = [trot(0.01 * t) for t in range(150)]
+    grip = run(LaikagoEnv(sensor_noise=False), acts)
+    # mu = 1 is the nominal world (terrain 1 x feet 1): the very same trajectory
+    same = run(LaikagoEnv(sensor_noise=False, friction_range=(1.0, 1.0)), acts)
+    assert np.array_equal(np.array(same["obs"]), np.array(grip["obs"]))
+    # on ice the trot slips: it gets nowhere (measured: it falls after ~0.9 s, -0.01 m;
+    # 0.24 m with grip)
+    ice = run(LaikagoEnv(sensor_noise=False, friction_range=(0.05, 0.05)), acts)
+    assert ice["info"][0]["friction"] == pytest.approx(0.05)
+    assert grip["info"][-1]["x_progress"] > ice["info"][-1]["x_progress"] + 0.1
+
+
+def test_added_mass_range_sets_the_base_mass_from_the_nominal_at_every_reset() -> None:
+    from htssac.envs.options import BASE_MASS
+
+    nominal = LaikagoEnv()
+    nominal.reset(seed=0)
+    inertia = nominal._client.getDynamicsInfo(nominal._robot, -1)[2]
+    assert nominal.reset()[1]["added_mass"] == 0.0
+    env = LaikagoEnv(added_mass_range=(-1.0, 1.0))
+    added = []
+    for k in range(30):  # many resets: the mass never accumulates
+        _, info = env.reset(seed=5) if k == 0 else env.reset()
+        mass, _, local_inertia = env._client.getDynamicsInfo(env._robot, -1)[:3]
+        assert -1.0 <= info["added_mass"] <= 1.0
+        assert mass == pytest.approx(BASE_MASS["laikago"] + info["added_mass"], abs=1e-9)
+        assert local_inertia == pytest.approx(inertia)  # a point mass at the centre of mass
+        added.append(info["added_mass"])
+    assert len(set(added)) == 30 and min(added) < -0.5 and max(added) > 0.5
+    same = LaikagoEnv(added_mass_range=(-1.0, 1.0))
+    assert same.reset(seed=5)[1]["added_mass"] == added[0]
+    # a heavier base stands lower on the same PD gains
+    heavy = LaikagoEnv(added_mass_range=(3.0, 3.0), sensor_noise=False)
+    light = LaikagoEnv(sensor_noise=False)
+    z = [run(e, [np.zeros(12)] * 50)["info"][-1]["base_position"][2] for e in (heavy, light)]
+    assert z[0] < z[1] - 1e-3
+    for e in (nominal, env, same, heavy, light):
+        e.close()
+
+
+def test_pushes_change_the_base_velocity_at_the_interval() -> None:
+    zero = [np.zeros(12)] * 22
+    pushed_env = LaikagoEnv(sensor_noise=False, push_interval_s=0.05, push_velocity=1.0)
+    assert pushed_env.options.push_steps == 5
+    plain_env = LaikagoEnv(sensor_noise=False)
+    pushed, plain = run(pushed_env, zero, seed=2), run(plain_env, zero, seed=2)
+    flags = [info["pushed"] for info in pushed["info"]]
+    # every 0.05 s of the episode: before steps 6, 11, 16, 21 (not at the reset)
+    assert [i for i, f in enumerate(flags) if f] == [6, 11, 16, 21]
+    assert not any(info["pushed"] for info in plain["info"])
+    assert all(not info["push_dv"].any() for info in plain["info"])
+    v_pushed = np.array([info["base_velocity"] for info in pushed["info"]])
+    v_plain = np.array([info["base_velocity"] for info in plain["info"]])
+    assert np.array_equal(v_pushed[:6], v_plain[:6])  # identical until the first push
+    dv = pushed["info"][6]["push_dv"]
+    assert dv.shape == (2,) and (np.abs(dv) <= 1.0).all() and np.abs(dv).max() > 0.1
+    # the step's velocity jumps by about the push (the feet's friction brakes a little)
+    jump = v_pushed[6, :2] - v_plain[6, :2]
+    np.testing.assert_allclose(jump, dv, atol=0.05)  # measured: within 0.02
+    assert abs(v_pushed[6, 2] - v_plain[6, 2]) < 0.05  # horizontal only
+    assert not np.array_equal(pushed["info"][11]["push_dv"], dv)  # a new draw each push
+    # the interval counts episode time: a reset starts it again
+    _, info = pushed_env.reset()
+    flags = [pushed_env.step(np.zeros(12))[4]["pushed"] for _ in range(6)]
+    assert flags == [False] * 5 + [True] and not info["pushed"]
+    pushed_env.close()
+    plain_env.close()
+
+
+def test_default_options_are_exactly_the_options_off() -> None:
+    off = {
+        "friction_range": None,
+        "added_mass_range": None,
+        "push_interval_s": None,
+        "push_velocity": None,
+    }
+    assert LaikagoOptions() == LaikagoOptions(**off)
+    acts = [trot(0.01 * t) for t in range(60)]
+    for terrain in ("flat", "rough"):
+        a = run(LaikagoEnv(terrain=terrain), acts, seed=4)  # noise on: the same draws too
+        b = run(LaikagoEnv(terrain=terrain, **off), acts, seed=4)
+        assert np.array_equal(np.array(a["obs"]), np.array(b["obs"])), terrain
+        assert a["rew"] == b["rew"]
+
+
+def test_randomisation_passes_through_the_curriculum_and_evaluation_is_nominal() -> None:
+    from types import SimpleNamespace
+
+    from htssac.envs.curriculum import TerrainCurriculumEnv, check_laikago_options
+    from htssac.evaluation import default_env_factory
+
+    options = {"friction_range": (0.3, 0.4), "added_mass_range": (0.5, 1.0)}
+    options.update(push_interval_s=1.0, push_velocity=0.5)
+    train = TerrainCurriculumEnv({"weights": {"flat": 1.0, "stairs": 1.0}}, **options)
+    _, info = train.reset(seed=0)
+    assert 0.3 <= info["friction"] <= 0.4 and 0.5 <= info["added_mass"] <= 1.0
+    assert all(c.options.push_steps == 100 for c in train.cells.values())
+    # the evaluation version (training's per-epoch evaluation) is nominal
+    spec = {"weights": {"flat": 1.0, "stairs": 1.0}, "evaluate": True}
+    evaluation = TerrainCurriculumEnv(spec, **options)
+    _, info = evaluation.reset(seed=0)
+    assert info["friction"] is None and info["added_mass"] == 0.0
+    assert all(c.options.push_steps == 0 for c in evaluation.cells.values())
+    with pytest.raises(ValueError, match="friction_range"):
+        check_laikago_options("curriculum", friction_range=(2.0, 1.0))
+    # an evaluation of a run trained with randomisation acts nominally unless asked
+    policy = SimpleNamespace(env_id=ENV_ID, env_kwargs={"terrain": "curriculum", **options})
+    env = default_env_factory(policy, steps=10)("slope", False)
+    _, info = env.reset(seed=0)
+    assert info["friction"] is None and info["added_mass"] == 0.0
+    assert env.unwrapped.options.push_steps == 0
+    asked = default_env_factory(policy, 10, {"friction_range": (0.6, 0.6)})("flat", False)
+    assert asked.reset(seed=0)[1]["friction"] == pytest.approx(0.6)
+    for e in (train, evaluation, env, asked):
+        e.close()

@@ -11,7 +11,10 @@ Every (terrain, level) is a :class:`~htssac.envs.laikago.LaikagoEnv` of its own,
 once on first use (a rebuild per episode would cost up to 1.5 s on rough ground), so a
 rough level keeps one heightfield.  ``evaluate=True`` makes the evaluation version: the
 terrains of positive weight in turn, each at the environment's evaluation terrain (the
-terrain's defaults), and no level ever changes.
+terrain's defaults), and no level ever changes; it also leaves out the training-only
+randomisation (:data:`~htssac.envs.options.RANDOMISATION_OPTIONS`: friction, added mass,
+pushes), so that training's per-epoch evaluation acts in the nominal world.  Otherwise the
+Laikago options, those included, go to every cell as they are.
 
 ``make_laikago`` is what ``htssac/Laikago-v0`` makes: ``terrain="curriculum"`` gives this
 environment, any other terrain the one-terrain environment (a ``curriculum`` option is
@@ -31,7 +34,7 @@ from htssac.checks import integer, number
 from htssac.choices import CURRICULUM, TERRAIN_NAMES
 
 from .laikago import LaikagoEnv
-from .options import LaikagoOptions
+from .options import LaikagoOptions, nominal_options
 
 DIFFICULTY: dict[str, tuple[str, float]] = {
     "slope": ("slope_deg", 15.0),
@@ -146,6 +149,8 @@ class TerrainCurriculumEnv(gym.Env):
     ) -> None:
         super().__init__()
         self.curriculum = spec = CurriculumSpec.from_mapping(curriculum)
+        if spec.evaluate:  # evaluation is nominal: no randomised friction or mass, no pushes
+            laikago = nominal_options(laikago)
         # every cell now (no simulator is started before its first reset), so a bad
         # option fails here, not episodes later
         self.cells: dict[tuple[str, int], LaikagoEnv] = {

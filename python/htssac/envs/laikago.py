@@ -46,7 +46,15 @@ Conventions (docs/design.md "Laikago environment"):
   ``joint_velocities``, ``joint_torques`` (12, SDK convention; torques of the last
   physics step), ``energy`` (Σ over joints and physics steps of |τ·q̇|·dt in this control
   step, J), ``fell`` (the fall rule above), ``x_progress`` (base x − start x),
-  ``invalid_action_count`` (this episode), ``terrain_height`` (under the base).
+  ``invalid_action_count`` (this episode), ``terrain_height`` (under the base),
+  ``friction`` (this episode's foot–terrain friction coefficient, None unless
+  ``friction_range`` randomises it), ``added_mass`` (kg added to the base this episode, 0
+  unless ``added_mass_range``), ``pushed`` (whether this step began with a push) and
+  ``push_dv`` ((2,) m/s: that push's velocity change, zeros otherwise).
+* **Domain randomisation and pushes** (training options, all off by default:
+  :mod:`htssac.envs.randomisation`): ``friction_range`` draws the foot–terrain friction
+  and ``added_mass_range`` the base's added mass at every reset; ``push_interval_s`` with
+  ``push_velocity`` adds a random horizontal velocity to the base at that interval.
 * Reproducibility: ``reset(seed=s)`` seeds the noise and, for the rough terrain, the
   heightfield; the same seed and actions give identical trajectories.  The world is built
   once — the robot spawned ``spawn_height`` above the highest terrain point under its
@@ -73,6 +81,7 @@ from ..channels import CHANNEL_NAMES
 from ..checks import number
 from .options import LaikagoOptions
 from .quiet import c_output_silenced
+from .randomisation import DynamicsRandomiser
 from .robots import PHYSICS_DT, ROBOTS, MotorModel, RobotSpec
 from .terrain import Terrain
 
@@ -116,7 +125,11 @@ class LaikagoEnv(gym.Env):
     heightfield), ``render_mode`` ("rgb_array"), ``render_width``/``render_height``,
     ``solver_iterations`` (50, PyBullet's default; the contact solver is most of the
     physics cost of a standing or walking robot — 20 runs a trot ~35% faster with
-    near-identical motion).
+    near-identical motion), and the training-only randomisation (None: off):
+    ``friction_range`` (low, high: the foot–terrain friction drawn at every reset),
+    ``added_mass_range`` (low, high kg added to the base at every reset),
+    ``push_interval_s`` with ``push_velocity`` (s, m/s: a random horizontal push of the
+    base at that interval), see :mod:`htssac.envs.randomisation`.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 100}
@@ -159,6 +172,7 @@ class LaikagoEnv(gym.Env):
         self._stand_sdk = rs.standing_vector
         self._stand_urdf = rs.sdk_to_urdf(self._stand_sdk)
         self._motor = MotorModel(o.kp, o.kd, rs.torque_limit_vector, o.latency_steps)
+        self._randomiser = DynamicsRandomiser(o)
 
         # ----- simulation (built lazily on the first reset) -------------------------------
         self._client: bullet_client.BulletClient | None = None
@@ -226,6 +240,8 @@ class LaikagoEnv(gym.Env):
         # the lower leg carries the toe: its tip touches the ground beside the toe sphere
         self._shin_index = {self._joints[3 * i + 2]: i for i in range(4)}
         self._disable_velocity_motors()
+        feet = self._toes + list(self._shin_index)  # the toe and the lower leg's tip
+        self._randomiser.attach(c, self._robot, self._terrain_bodies, feet)
         self._settle()
         self._saved_motor = self._motor.get_state()
         self._saved_state = c.saveState()
@@ -292,6 +308,8 @@ class LaikagoEnv(gym.Env):
             self._client.restoreState(self._saved_state)
             self._motor.set_state(self._saved_motor)
             self._disable_velocity_motors()
+        # restoreState keeps dynamics properties: the draw sets them anew every episode
+        self._randomiser.draw(self.np_random)
         start_x = (options or {}).get("start_x")
         if start_x:  # a random start along the course, for training
             self._place_at(number("start_x", start_x, 0.0))
@@ -315,6 +333,7 @@ class LaikagoEnv(gym.Env):
         self._filtered_action = np.zeros(12)
         self._reset_done = True
         obs, info = self._observe()
+        info.update(self._randomiser.reset_info(), pushed=False, push_dv=np.zeros(2))
         return obs, info
 
     def _sanitize(self, action: Any) -> np.ndarray:
@@ -340,6 +359,9 @@ class LaikagoEnv(gym.Env):
             a = self._filtered_action
         target_sdk = self._stand_sdk + a * self.action_scale
         self._motor.set_target((target_sdk + self._off) * self._dir)
+        push = None
+        if self._randomiser.push_steps:
+            push = self._randomiser.push(self.np_random, self._steps)
 
         # Inline physics loop: this is the hot path (see bench/bench_env.py).  One
         # getJointStates and one setJointMotorControlArray per physics step; the energy
@@ -363,6 +385,11 @@ class LaikagoEnv(gym.Env):
         self._steps += 1
 
         obs, info = self._observe()
+        info.update(
+            self._randomiser.reset_info(),
+            pushed=push is not None,
+            push_dv=np.zeros(2) if push is None else push,
+        )
         x = info["base_position"][0]
         dx = x - self._x_prev
         self._x_prev = x

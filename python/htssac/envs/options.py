@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from ..checks import integer, number
+from ..checks import finite, integer, number
 from .robots import PHYSICS_DT, ROBOTS
 from .terrain import TERRAIN_NAMES, TERRAINS, Terrain, make_terrain
 
@@ -44,6 +44,23 @@ NOISE_STD: dict[str, float] = {
 DEFAULT_STEPS_PER_CONTROL = 10
 """Physics steps of 1 ms per control step: 100 Hz control."""
 
+RANDOMISATION_OPTIONS: tuple[str, ...] = (
+    "friction_range",
+    "added_mass_range",
+    "push_interval_s",
+    "push_velocity",
+)
+"""The training-only options: domain randomisation and pushes
+(:mod:`htssac.envs.randomisation`).  An evaluation leaves them out
+(:func:`nominal_options`) unless it asks for them."""
+
+BASE_MASS: dict[str, float] = {"laikago": 13.715, "a1": 4.713}
+"""The base (trunk) mass of each robot's URDF, kg: ``added_mass_range`` must keep it
+positive.  The environment checks it against PyBullet when it builds the world."""
+
+MAX_FRICTION = 10.0
+"""Bullet clamps a contact's friction coefficient at 10: a larger one would not act."""
+
 
 def _optional(name: str, value: Any, check: Any) -> Any:
     return None if value is None else check(name, value)
@@ -56,7 +73,8 @@ class LaikagoOptions:
     ``terrain_params`` holds the terrain's own parameters (see :mod:`htssac.envs.terrain`);
     :meth:`from_kwargs` also takes them as top-level keywords (``slope_deg=12``).  After
     construction ``physics_steps_per_control`` is always set (from ``control_hz`` when only
-    that was given) and ``action_scale`` is three numbers (the robot's default if None).
+    that was given), ``action_scale`` is three numbers (the robot's default if None) and
+    ``friction_range`` and ``added_mass_range`` are (low, high) tuples of floats or None.
     """
 
     terrain: str = "flat"
@@ -87,6 +105,10 @@ class LaikagoOptions:
     render_width: int = 320
     render_height: int = 240
     solver_iterations: int = 50
+    friction_range: tuple[float, float] | None = None
+    added_mass_range: tuple[float, float] | None = None
+    push_interval_s: float | None = None
+    push_velocity: float | None = None
 
     def __post_init__(self) -> None:
         def put(name: str, value: Any) -> None:
@@ -126,6 +148,7 @@ class LaikagoOptions:
         put("render_width", integer("render_width", self.render_width, 16))
         put("render_height", integer("render_height", self.render_height, 16))
         put("solver_iterations", integer("solver_iterations", self.solver_iterations, 1))
+        self._check_randomisation()
 
     # ----- the checks, one per group of options ------------------------------------------
     def _check_terrain_and_robot(self) -> None:
@@ -197,6 +220,37 @@ class LaikagoOptions:
         a, b, c = (number("action_scale", v, 0.0, strict=True) for v in scale)
         return (a, b, c)
 
+    def _check_randomisation(self) -> None:
+        friction = _optional("friction_range", self.friction_range, _checked_range)
+        if friction is not None and not 0.0 <= friction[0] <= friction[1] <= MAX_FRICTION:
+            raise ValueError(
+                f"friction_range must lie in [0, {MAX_FRICTION:g}] (Bullet clamps a contact's "
+                f"friction there), got {self.friction_range!r}"
+            )
+        object.__setattr__(self, "friction_range", friction)
+        mass = _optional("added_mass_range", self.added_mass_range, _checked_range)
+        if mass is not None and BASE_MASS[self.robot] + mass[0] <= 0.0:
+            raise ValueError(
+                f"added_mass_range {self.added_mass_range!r} would leave the {self.robot} base "
+                f"({BASE_MASS[self.robot]} kg) without a positive mass"
+            )
+        object.__setattr__(self, "added_mass_range", mass)
+        if (self.push_interval_s is None) != (self.push_velocity is None):
+            raise ValueError(
+                "push_interval_s and push_velocity go together: give both or neither, got "
+                f"push_interval_s={self.push_interval_s!r}, push_velocity={self.push_velocity!r}"
+            )
+        if self.push_interval_s is not None:
+            interval = number("push_interval_s", self.push_interval_s, 0.0, strict=True)
+            if interval < self.control_dt * (1.0 - 1e-9):
+                raise ValueError(
+                    f"push_interval_s must be at least one control step ({self.control_dt:g} s), "
+                    f"got {self.push_interval_s!r}"
+                )
+            object.__setattr__(self, "push_interval_s", interval)
+            velocity = number("push_velocity", self.push_velocity, 0.0, strict=True)
+            object.__setattr__(self, "push_velocity", velocity)
+
     # ----- derived values ----------------------------------------------------------------
     def make_terrain(self) -> Terrain:
         """The terrain these options describe (a description: nothing is simulated yet)."""
@@ -214,6 +268,14 @@ class LaikagoOptions:
         if isinstance(self.sensor_noise, (bool, np.bool_)):
             return 1.0 if self.sensor_noise else 0.0
         return float(self.sensor_noise)
+
+    @property
+    def push_steps(self) -> int:
+        """Control steps between pushes, ``push_interval_s`` rounded to whole control
+        steps (0: no pushes)."""
+        if self.push_interval_s is None:
+            return 0
+        return max(1, int(round(self.push_interval_s / self.control_dt)))
 
     @property
     def latency_steps(self) -> int:
@@ -249,6 +311,23 @@ class LaikagoOptions:
         params.update(extra)
         options = {k: v for k, v in kwargs.items() if k in names}
         return cls(terrain=terrain, robot=robot, terrain_params=params, **options)
+
+
+def _checked_range(name: str, value: Any) -> tuple[float, float]:
+    """A (low, high) pair of finite numbers with low <= high (a TOML list is fine)."""
+    pair = not isinstance(value, (str, bytes, Mapping)) and hasattr(value, "__len__")
+    if not pair or len(value) != 2:
+        raise ValueError(f"{name} must be a (low, high) pair of numbers, got {value!r}")
+    low, high = (finite(name, v) for v in value)
+    if low > high:
+        raise ValueError(f"{name} must have low <= high, got {value!r}")
+    return (low, high)
+
+
+def nominal_options(options: Mapping[str, Any]) -> dict[str, Any]:
+    """A copy of environment keywords without the training-only
+    :data:`RANDOMISATION_OPTIONS`: nominal friction and mass, no pushes."""
+    return {k: v for k, v in options.items() if k not in RANDOMISATION_OPTIONS}
 
 
 def option_names() -> list[str]:

@@ -89,6 +89,11 @@ def default_env_factory(
     """``(terrain, render) → env``: the policy's environment on ``terrain``, wrapped in
     the policy's history layout, with ``episode_steps = steps``.
 
+    The evaluation is nominal: the training-only randomisation of the policy's
+    environment (:data:`htssac.envs.options.RANDOMISATION_OPTIONS`: friction, added base
+    mass, pushes) is left out; ``env_overrides`` may ask for it again (e.g.
+    ``{"friction_range": (0.5, 0.5)}``).
+
     Raises ValueError for a policy of another environment (e.g. ``Pendulum-v1``): it has
     no terrains, speed or falls to measure; pass your own ``env_factory`` for that."""
     env_id = getattr(policy, "env_id", None) or ENV_ID
@@ -103,8 +108,9 @@ def default_env_factory(
         import gymnasium
 
         from htssac.envs import HistoryWrapper
+        from htssac.envs.options import nominal_options
 
-        kwargs = dict(getattr(policy, "env_kwargs", None) or {})
+        kwargs = nominal_options(getattr(policy, "env_kwargs", None) or {})
         kwargs.update(env_overrides or {})
         kwargs["terrain"] = terrain
         kwargs["episode_steps"] = int(steps)
