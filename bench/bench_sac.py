@@ -12,7 +12,9 @@ tau 0.005), learning rate 3e-4, the same torch thread count.  Two figures per li
 * updates/s: the bare gradient-update loop on a filled buffer.
 
 htssac variants (``--precisions``): ``fp32`` (the default trainer) and ``bf16`` (bf16
-autocast products).
+autocast products).  ``--collector process`` times htssac's trainer with its environment
+stepped in a collector process (``collector = "process"``); its CPU-second figure then
+counts the learner's process only.
 
 Both libraries run under the same glibc malloc settings, the ones htssac's trainer sets
 process-wide (``htssac.training.machine.keep_freed_memory``); they are set first thing.
@@ -57,7 +59,13 @@ def _variant(name: str):
 
 
 def htssac_steps_per_s(
-    env_id: str, warmup: int, steps: int, seed: int, variant: str = "fp32", every: int = 1
+    env_id: str,
+    warmup: int,
+    steps: int,
+    seed: int,
+    variant: str = "fp32",
+    every: int = 1,
+    collector: str = "inline",
 ) -> np.ndarray:
     """Env steps/s of ``htssac.training.train`` over the updating part of a run.
 
@@ -78,6 +86,7 @@ def htssac_steps_per_s(
             replay_size=max(total, 10_000), eval_episodes=0, save_replay=False,
             progress=False, seed=seed, device="cpu", env_options={}, precision=precision,
             torch_threads=torch.get_num_threads(),  # the trainer sets its own count
+            collector=collector,
         )  # fmt: skip
         with tempfile.TemporaryDirectory() as d:
             t, c = time.perf_counter(), time.process_time()
@@ -168,6 +177,10 @@ def main() -> None:
         "--precisions", nargs="+", default=list(VARIANTS), choices=VARIANTS,
         help="htssac variants to time",
     )  # fmt: skip
+    parser.add_argument(
+        "--collector", default="inline", choices=("inline", "process"),
+        help="where htssac's trainer steps its environment (config key collector)",
+    )  # fmt: skip
     parser.add_argument("--json", help="also write the figures to this JSON file")
     args = parser.parse_args()
     if min(args.update_every) < 1 or args.steps < 1 or args.updates < 1 or args.threads < 1:
@@ -209,7 +222,7 @@ def main() -> None:
                 )
                 for every in args.update_every:
                     figures[f"htssac_{prec}_steps_per_s_every{every}"] = htssac_steps_per_s(
-                        env_id, args.warmup, args.steps, args.seed, prec, every
+                        env_id, args.warmup, args.steps, args.seed, prec, every, args.collector
                     )
             for k, v in figures.items():
                 best[k] = np.maximum(best.get(k, 0.0), v)

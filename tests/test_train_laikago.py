@@ -176,3 +176,20 @@ def test_a_curriculum_run_logs_its_level_and_resumes_with_it(tmp_path):
     train(cfg.with_overrides({"total_steps": 180}, from_text=False), tmp_path / "run", resume=True)
     rows = list(csv.DictReader(open(tmp_path / "run" / "metrics.csv")))
     assert [int(r["step"]) for r in rows] == [60, 120, 180]
+
+
+def test_training_randomises_and_its_per_epoch_evaluation_does_not():
+    from htssac.training.environment import make_env
+
+    randomised = {"friction_range": (0.5, 1.25), "push_interval_s": 2.0, "push_velocity": 0.5}
+    for terrain in ("flat", "curriculum"):
+        config = TrainConfig(terrain=terrain, env_options={**ENV_OPTIONS, **randomised})
+        train_env, eval_env = make_env(config), make_env(config, evaluation=True)
+        try:
+            _, info = train_env.reset(seed=0)
+            assert 0.5 <= info["friction"] <= 1.25, terrain
+            _, info = eval_env.reset(seed=0)
+            assert info["friction"] is None and info["added_mass"] == 0.0, terrain
+        finally:
+            train_env.close()
+            eval_env.close()

@@ -10,7 +10,8 @@ Public API::
 Modules, one concept each: :mod:`.config`, :mod:`.machine` (device, threads, allocator),
 :mod:`.environment`, :mod:`.factory` (layout and agent), :mod:`.run_folder` (file names,
 lock, status, resume point), :mod:`.checkpoint` (the checkpoint file), :mod:`.metrics`,
-:mod:`.epochs` (the epoch and checkpoint block both loops share), :mod:`.off_policy`
+:mod:`.epochs` (the epoch and checkpoint block both loops share), :mod:`.collector` (where
+the off-policy loop's transitions come from: inline or a collector process), :mod:`.off_policy`
 and :mod:`.on_policy` (the loops), :mod:`.trainer` (``train``), :mod:`.policy`.
 The trainer and the policy load torch on first use, so ``TrainConfig`` and the run
 folder's names can be imported without it.

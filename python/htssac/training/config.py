@@ -67,6 +67,10 @@ def recipe_path(name_or_path: str | os.PathLike[str], beside: Path | None = None
     )
 
 
+COLLECTORS = ("inline", "process")
+"""Where a replay run's transitions are collected (:mod:`htssac.training.collector`)."""
+
+
 def is_laikago_env(env_id: str) -> bool:
     """Whether ``env_id`` is one of this package's environments (the Laikago), which take
     ``terrain`` and ``episode_steps`` and report speed, falls and energy."""
@@ -99,6 +103,11 @@ class TrainConfig:
     update_after: int = 1000
     update_every: int = 50
     utd: float = 1.0  # gradient updates per environment step (update-to-data ratio)
+    # replay agents: "inline" steps the environment in the loop's process, between the
+    # updates; "process" steps it in a collector process a block of update_every steps
+    # ahead, overlapping the updates, acting with the actor one block older
+    # (htssac.training.collector)
+    collector: str = "inline"
     polyak: float = 0.995
     alpha: float = 0.2
     auto_entropy: bool = True
@@ -303,6 +312,13 @@ class TrainConfig:
             raise ValueError(f"policy_average must be in [0, 1), got {self.policy_average}")
         if self.policy_average and self.algo == "ppo":
             raise ValueError("policy_average is an option of the replay agents; algo is 'ppo'")
+        if self.collector not in COLLECTORS:
+            raise ValueError(f"unknown collector {self.collector!r}; expected one of {COLLECTORS}")
+        if self.collector != "inline" and self.algo == "ppo":
+            raise ValueError(
+                f"collector {self.collector!r} is an option of the replay agents' loop; ppo "
+                "steps its environments in its own loop (use collector = 'inline')"
+            )
         if self.critic_layer_norm and self.algo not in SAC_FAMILY:
             raise ValueError(f"critic_layer_norm is a SAC option; algo is {self.algo!r}")
         self._validate_critic()

@@ -16,14 +16,19 @@ EVAL_SEED_OFFSET = 1_000_003
 def make_env(config: TrainConfig, evaluation: bool = False) -> gym.Env:
     """``gymnasium.make(config.env_id, **config.env_kwargs)`` (Box observations and actions).
 
-    ``evaluation``: the environment of training's per-epoch evaluation; for a terrain
-    curriculum that is its evaluation version (every terrain in turn, at its evaluation
-    size, levels fixed: :mod:`htssac.envs.curriculum`)."""
+    ``evaluation``: the environment of training's per-epoch evaluation: nominal (no
+    friction or mass randomisation, no pushes), and for a terrain curriculum its
+    evaluation version (every terrain in turn, at its evaluation size, levels fixed:
+    :mod:`htssac.envs.curriculum`)."""
     if config.is_laikago:
         import htssac.envs  # noqa: F401  (registers htssac/Laikago-v0)
     kwargs = config.env_kwargs
-    if evaluation and config.is_laikago and config.terrain == CURRICULUM:
-        kwargs["curriculum"] = {**(kwargs.get("curriculum") or {}), "evaluate": True}
+    if evaluation and config.is_laikago:
+        from htssac.envs.options import nominal_options
+
+        kwargs = nominal_options(kwargs)
+        if config.terrain == CURRICULUM:
+            kwargs["curriculum"] = {**(kwargs.get("curriculum") or {}), "evaluate": True}
     try:
         env = gym.make(config.env_id, **kwargs)
     except gym.error.Error as exc:

@@ -6,14 +6,23 @@ last checkpoint: the episode that was running there is closed as a truncation (i
 stored transition keeps its real ``next_obs``, so no fake transition is created) and
 the environment starts a new episode.  Every environment step is stored exactly once,
 with its global step index in the buffer's ``index`` column.
+
+Where the transitions come from is the ``collector`` (:mod:`.collector`): ``"inline"``
+(the default) steps the environment here, acting with the agent as it is at that step;
+``"process"`` steps it in a collector process one block of ``update_every`` steps ahead,
+so that stepping overlaps the updates, and its behaviour policy lags one block behind
+(the actor's weights of the previous update point).  Everything else below is the same
+loop for both.  Each is reproducible from its seed; an inline and a process run of one
+seed differ.
 """
 
 from __future__ import annotations
 
-import numpy as np
+import dataclasses
+
 import torch
 
-from .environment import env_rng_state, start_env
+from .collector import make_collector
 from .epochs import Epochs, RunSetup, start_or_resume
 from .factory import build_agent
 from .run_folder import CHECKPOINT_DIR, REPLAY_FILE
@@ -24,17 +33,16 @@ def train_off_policy(setup: RunSetup) -> dict:
     resumed run has nothing left to do)."""
     from htssac.agents import ReplayBuffer
 
-    config, env, out_dir = setup.config, setup.env, setup.out_dir
-    low, high = env.action_space.low, env.action_space.high
-    rng = np.random.default_rng(config.seed)
+    config, out_dir = setup.config, setup.out_dir
+    space = setup.env.action_space
     agent, state, finished = start_or_resume(
-        setup, lambda: build_agent(config, setup.layout, env.action_space, setup.device)
+        setup, lambda: build_agent(config, setup.layout, space, setup.device)
     )
     if finished is not None:
         return finished
     if state is None:
         buffer = ReplayBuffer(
-            len(setup.names), len(low), config.replay_size, setup.names, setup.device
+            len(setup.names), len(space.low), config.replay_size, setup.names, setup.device
         )
         episode = 0
     else:
@@ -42,13 +50,11 @@ def train_off_policy(setup: RunSetup) -> dict:
             out_dir / CHECKPOINT_DIR / state["buffer_file"], config.replay_size, setup.device
         )
         buffer.mark_truncated_last()  # the running episode ends at the checkpoint
-        rng.bit_generator.state = state["loop_rng"]
         episode = state["episode"] + 1
-    book = Epochs(setup, agent, state)
+    collector = make_collector(setup, agent, state)
+    # the epochs read the curriculum level from the environment that the collector steps
+    book = Epochs(dataclasses.replace(setup, env=collector.env_view), agent, state)
     step, total, layout = book.step, config.steps, setup.layout
-
-    x, info = start_env(env, config.seed, state.get("env_rng") if state else None)
-    obs = info["raw_obs"]
     ep_ret, ep_step = 0.0, 0
     loss_sum: dict[str, torch.Tensor] = {}
     n_updates = 0
@@ -61,20 +67,12 @@ def train_off_policy(setup: RunSetup) -> dict:
         return stats
 
     def loop_state() -> dict:
-        return {
-            "episode": episode,
-            "loop_rng": rng.bit_generator.state,
-            "env_rng": env_rng_state(env),
-        }
+        return {"episode": episode, **collector.state(step)}
 
     try:
+        collector.start(step)
         while step < total:
-            if step < config.start_steps:
-                a = rng.uniform(low, high).astype(np.float32)
-            else:
-                a = agent.act(x)
-            x2, r, term, trunc, info = env.step(a)
-            next_obs = info["raw_obs"]
+            obs, a, r, next_obs, term, trunc = collector.step(step)
             buffer.add(obs, a, r, next_obs, term, trunc, episode, ep_step, step)
             step += 1
             ep_ret += float(r)
@@ -82,11 +80,7 @@ def train_off_policy(setup: RunSetup) -> dict:
             if term or trunc:
                 book.episode_end(ep_ret)
                 episode += 1
-                x, info = env.reset()
-                obs = info["raw_obs"]
                 ep_ret, ep_step = 0.0, 0
-            else:
-                x, obs = x2, next_obs
 
             if step >= config.update_after and step % config.update_every == 0:
                 batches = buffer.sample_batches(config.updates_per_block, config.batch_size, layout)
@@ -96,6 +90,7 @@ def train_off_policy(setup: RunSetup) -> dict:
                     n_updates += 1
             book.after(step, epoch_stats, loop_state, buffer)
     finally:
+        collector.close()
         book.close()
     if config.save_replay:
         buffer.save(out_dir / REPLAY_FILE)
