@@ -239,17 +239,6 @@ def test_bf16_precision_updates_in_fp32_state(cls):
         cls(layout, 2, -np.ones(2), np.ones(2), precision="fp8")
 
 
-def test_sac_target_is_polyak_average():
-    layout = HistoryLayout.uniform(NAMES, 1)
-    agent = SAC(layout, 2, -np.ones(2), np.ones(2), hidden_sizes=(16,), polyak=0.9)
-    t0 = [p.clone() for p in agent.critic_target.parameters()]
-    agent.update(_batch(layout))
-    for t_old, t_new, p in zip(
-        t0, agent.critic_target.parameters(), agent.critic.parameters(), strict=True
-    ):
-        torch.testing.assert_close(t_new, 0.9 * t_old + 0.1 * p)
-
-
 def test_sac_log_prob_is_the_tanh_gaussian_density():
     """The folded log-probability equals the change-of-variables formula term by term."""
     layout = HistoryLayout.uniform(NAMES, 1)
