@@ -68,6 +68,8 @@ from typing import Any
 
 import numpy as np
 
+from htssac.choices import TERRAIN_NAMES as TERRAINS
+
 HTSSAC_METHODS = ("sac", "hts-sac", "ppo", "td-sac", "sac-sb3-settings")
 SB3_METHOD = "sb3-sac"
 METHODS = ("sac", "hts-sac", SB3_METHOD, "ppo", "td-sac", "sac-sb3-settings")
@@ -102,7 +104,6 @@ CURVE_COLUMNS = ("method", "seed", "step", "wall_s", "speed", "steps_survived", 
 RESULT_FILE = "result.json"
 NOTE_FILE = "note.txt"
 """``OUT/note.txt``: the last ``--note``, so that a later ``--report-only`` keeps it."""
-TERRAINS = ("flat", "slope", "stairs", "rough")
 
 RUN_COLUMNS = (
     "method", "seed", "steps", "walk_step", "walk_wall_s", "walk_wall_min",

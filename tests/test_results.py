@@ -65,3 +65,25 @@ def test_a_campaign_section_says_what_differs_in_plain_words(tmp_path, capsys):
     assert main(args) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "report.json: not a readable report" in err
+
+
+def test_reports_rebuild_from_the_stores_in_the_same_command(tmp_path, capsys):
+    """`htssac results --reports`: each campaign's report (tables, figures) from its store,
+    then the page from the reports."""
+    from test_report import fake_run
+
+    store = tmp_path / "experiments" / "tiny"
+    (store / "runs").mkdir(parents=True)
+    (store / "campaign.toml").write_text(
+        'title = "tiny"\nconfig = "flat-walking"\n[[group]]\nalgos = "sac"\nseeds = "0-1"\n'
+    )
+    for seed in (0, 1):
+        fake_run(store / "runs", "sac", seed, 900, 0.5)
+    page = tmp_path / "results.md"
+    argv = ["results", "--reports", "--experiments", str(tmp_path / "experiments")]
+    assert main([*argv, "--out", str(page)]) == 0
+    assert (store / "report" / "report.json").is_file()
+    assert (store / "report" / "speed_per_terrain.png").is_file()
+    assert "## tiny" in page.read_text() and "tiny/report/speed_per_terrain.png" in page.read_text()
+    assert main([*argv, "--check", "--out", str(page)]) == 2
+    assert "pick one" in capsys.readouterr().err

@@ -11,7 +11,9 @@ DESCRIPTION = (
     "Read every campaign's report under docs/experiments/*/report/report.json (rebuilt "
     "by htssac sweep from the stored runs) and write one page: per campaign the speed "
     "and fall rate per method and terrain, the speed figure, and each method against the "
-    "baseline with its 80 % interval in plain words. --check only says whether the page "
+    "baseline with its 80 % interval in plain words. --reports first rebuilds every "
+    "campaign's report (its tables and figures) from its store, so that the page and its "
+    "figures come from the stored runs in one command. --check only says whether the page "
     "is current (exit 1 if not)."
 )
 
@@ -22,11 +24,21 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--check", action="store_true", help="write nothing; exit 1 if the page is not current"
     )
+    parser.add_argument(
+        "--reports",
+        action="store_true",
+        help="first rebuild every campaign's report and figures from its store "
+        "(minutes: one report a campaign)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
-    from htssac.experiments.results import write_results
+    from htssac.experiments.results import rebuild_reports, write_results
 
+    if args.reports and args.check:
+        raise ValueError("--reports rebuilds the reports, --check writes nothing: pick one")
+    if args.reports:
+        rebuild_reports(args.experiments)
     current = write_results(args.out, args.experiments, check=args.check)
     if args.check:
         if not current:

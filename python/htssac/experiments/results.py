@@ -4,14 +4,16 @@ Each campaign's report (``STORE/report/report.json``, which ``htssac sweep`` reb
 from the stored runs) gives the page a section: what was trained, speed and fall rate
 per method and terrain, and each method against the report's baseline with Welch's 80 %
 interval in plain words.  Nothing is typed by hand, so the page is as current as the
-stores; ``htssac results --check`` (run by the tests) says when it is not.
+stores; ``htssac results --check`` (run by the tests) says when it is not, and
+``htssac results --reports`` rebuilds every report, figures included, from the stores
+first (:func:`rebuild_reports`).
 """
 
 from __future__ import annotations
 
 import json
 import os
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -116,6 +118,24 @@ def results_page(reports: Mapping[str, Mapping[str, Any]], link_root: str = "exp
     ]
     md += [campaign_section(n, reports[n], link_root) for n in order]
     return "".join(md).rstrip() + "\n"
+
+
+def rebuild_reports(
+    root: str | os.PathLike[str] = EXPERIMENTS, log: Callable[[str], None] | None = print
+) -> list[Path]:
+    """Rebuild every campaign's report (tables and figures) under ``root`` from its
+    store, each against its campaign's ``report_baseline``: what ``htssac sweep`` does
+    at its end, for all campaigns at once.  Returns the report folders rebuilt."""
+    from .campaign import CAMPAIGN_FILE, load_campaign
+    from .store import ResultsStore
+
+    rebuilt = []
+    for path in sorted(Path(root).glob(f"*/{CAMPAIGN_FILE}")):
+        campaign = load_campaign(path)
+        report = ResultsStore(campaign.store).rebuild_report(campaign.report_baseline, log)
+        if report is not None:
+            rebuilt.append(report)
+    return rebuilt
 
 
 def write_results(

@@ -565,26 +565,9 @@ class _Sweep:
             _write_summary(self.out, self.specs, self.results)
 
     def report(self, baseline: str | None) -> None:
-        """Rebuild the store's report from every run it holds, against ``baseline`` once
-        the store holds a run of it."""
-        stored = self.store.run_dirs() if self.store is not None else []
-        if not stored:
-            return
-        from .report import compare_runs, read_run
-
-        if baseline not in {read_run(p).label for p in stored}:
-            if baseline is not None:
-                self.say(f"store: no run of the report's baseline {baseline!r} yet")
-            baseline = None
-        compare_runs(
-            stored,
-            self.store.report_dir,
-            title=f"htssac: {self.store.root.name}",
-            baseline=baseline,
-        )
-        self.say(
-            f"store: {len(stored)} run(s) in {self.store.runs_dir}; report {self.store.report_dir}"
-        )
+        """Rebuild the store's report from every run it holds (:meth:`ResultsStore.rebuild_report`)."""
+        if self.store is not None:
+            self.store.rebuild_report(baseline, self.say)
 
 
 _SUMMARY_COLUMNS = ("run", "algo", "tag", "terrain", "seed", "outcome", "state", "step",
