@@ -187,14 +187,15 @@ def main() -> None:
         parser.error("--update-every, --steps, --updates and --threads must be positive")
 
     import htssac  # noqa: F401  (registers the Laikago env)
-    from htssac.training.machine import keep_freed_memory
+    from htssac.training.machine import bf16_warning, cpu_has_bf16, cpu_model, keep_freed_memory
 
     torch.set_num_threads(args.threads)
     # htssac's train() sets glibc's malloc thresholds process-wide; setting them before
     # anything runs puts both libraries under the same allocator settings all run long
     malloc_tuned = keep_freed_memory()
     machine = {
-        "cpu": _cpu_name(),
+        "cpu": cpu_model(),
+        "cpu_bf16": cpu_has_bf16(),
         "cores": os.cpu_count(),
         "torch_threads": args.threads,
         "python": platform.python_version(),
@@ -202,6 +203,8 @@ def main() -> None:
         "malloc_tuned": malloc_tuned,
     }
     print(json.dumps(machine))
+    if "bf16" in args.precisions and (warning := bf16_warning("bf16", torch.device("cpu"))):
+        print(f"note: {warning}", flush=True)
     results = []
     for env_id in args.envs:
         try:
@@ -259,16 +262,6 @@ def main() -> None:
     if args.json:
         with open(args.json, "w") as fh:
             json.dump({"machine": machine, "args": vars(args), "results": results}, fh, indent=2)
-
-
-def _cpu_name() -> str:
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 if __name__ == "__main__":

@@ -563,6 +563,17 @@ def test_a_run_without_updates_says_so(tmp_path, capsys):
     assert "no gradient update will run" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("native", [False, True, None])
+def test_bf16_on_a_cpu_that_would_emulate_it_says_so(tmp_path, capsys, monkeypatch, native):
+    from htssac.training import machine
+
+    monkeypatch.setattr(machine, "cpu_has_bf16", lambda: native)
+    train(quick(total_steps=200, precision="bf16"), tmp_path / "run")
+    said = "without bf16 instructions" in capsys.readouterr().err
+    assert said == (native is False)
+    assert read_machines(tmp_path / "run")[0]["cpu_bf16"] is native
+
+
 def test_layout_json_lengths_must_be_whole_numbers(tmp_path):
     p = tmp_path / "layout.json"
     for data, match in [

@@ -75,6 +75,35 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine() or "unknown"
 
 
+BF16_CPU_FLAGS = ("avx512_bf16", "amx_bf16")
+"""``/proc/cpuinfo`` flags of the x86 instructions that compute bf16 products natively."""
+
+
+def cpu_has_bf16() -> bool | None:
+    """Whether the CPU computes bf16 products natively (AVX512-BF16 or AMX), or None where
+    ``/proc/cpuinfo`` does not say.  Without them torch emulates bf16: a 256x256 bf16
+    matmul under autocast took 28 ms against 0.45 ms in fp32 on a 2-vCPU AVX2 AMD EPYC."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as fh:
+            for line in fh:
+                if line.startswith("flags"):
+                    return any(flag in line.split() for flag in BF16_CPU_FLAGS)
+    except OSError:
+        pass
+    return None
+
+
+def bf16_warning(precision: str, device: torch.device) -> str | None:
+    """One line to print when ``precision = "bf16"`` will run emulated, and so far slower
+    than fp32, on this machine's CPU; None otherwise."""
+    if precision != "bf16" or device.type != "cpu" or cpu_has_bf16() is not False:
+        return None
+    return (
+        f"precision 'bf16' on a CPU without bf16 instructions ({' or '.join(BF16_CPU_FLAGS)}"
+        f" in /proc/cpuinfo): torch emulates it, tens of times slower than 'fp32' here"
+    )
+
+
 def describe_machine(device: torch.device) -> dict[str, Any]:
     """What a run's wall times depend on: the CPU and how many of it, torch's threads,
     the device (and GPU), and the versions of the libraries that do the work.  The same
@@ -92,6 +121,7 @@ def describe_machine(device: torch.device) -> dict[str, Any]:
     gpu = torch.cuda.get_device_name(device) if device.type == "cuda" else None
     return {
         "cpu": cpu_model(),
+        "cpu_bf16": cpu_has_bf16(),
         "logical_cpus": os.cpu_count(),
         "torch_threads": torch.get_num_threads(),
         "device": str(device),

@@ -18,7 +18,13 @@ from .config import TrainConfig
 from .environment import make_env
 from .epochs import RunSetup
 from .factory import resolve_layout
-from .machine import describe_machine, keep_freed_memory, resolve_device, set_threads
+from .machine import (
+    bf16_warning,
+    describe_machine,
+    keep_freed_memory,
+    resolve_device,
+    set_threads,
+)
 from .off_policy import train_off_policy
 from .on_policy import train_ppo
 from .run_folder import (
@@ -62,6 +68,8 @@ def _train_locked(config: TrainConfig, out_dir: Path, resume: bool, lock: RunFol
     set_threads(config)
     keep_freed_memory()
     device = resolve_device(config)
+    if (warning := bf16_warning(config.precision, device)) is not None:
+        print(f"note: {warning}", file=sys.stderr)
     raw_env = make_env(config)
     env = eval_env = None
     try:
