@@ -19,7 +19,7 @@ Methods:
 * ``sac-sb3-settings``: htssac's SAC with Stable-Baselines3's defaults (100 learning-start
   steps, one update per step, initial alpha 1.0, tau 0.005, target entropy -12);
 * ``sb3-sac``: Stable-Baselines3's SAC with its defaults except gamma, which is the
-  config's (its 0.99 default learns to lunge and fall, docs/design.md).
+  config's (its 0.99 default learns to lunge and fall, docs/learning/README.md).
 
 Cores: every run, whatever its method, gets the same share of the same cores.  ``--cores``
 (default: the first two CPUs this process may use) are the CPUs every run is pinned to
