@@ -26,6 +26,19 @@ COMMANDS: dict[str, str] = {
 SIGPIPE_EXIT = 141
 
 
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """argparse's default-showing help, without the defaults that say nothing: none for
+    a required option, a flag, a default of None, or a help text that names its default."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        help_text = action.help or ""
+        if action.required or action.nargs == 0 or action.default is None:
+            return help_text
+        if "default" in help_text:
+            return help_text
+        return super()._get_help_string(action)
+
+
 class CommandError(Exception):
     """A user-facing error: printed as one line, exit status 2."""
 
@@ -50,7 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
             name,
             help=module.HELP,
             description=getattr(module, "DESCRIPTION", module.HELP),
-            formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+            formatter_class=HelpFormatter,
         )
         module.configure(p)
         p.set_defaults(_run=module.run)

@@ -21,7 +21,11 @@ DESCRIPTION = (
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("run_dir", help="a trained run folder (config.json, checkpoints/)")
+    parser.add_argument(
+        "run_dir",
+        help="a run folder: a trained one (config.json, checkpoints/) or a stored one "
+        "(config.json, eval/policy.pt)",
+    )
     parser.add_argument(
         "--terrains", default=EVAL_TERRAINS, help="all, or a comma list of flat,slope,stairs,rough"
     )

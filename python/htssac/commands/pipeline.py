@@ -26,7 +26,12 @@ DESCRIPTION = (
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="pipeline folder RUN_DIR")
-    parser.add_argument("--profile", choices=list(PROFILES), default="quick")
+    parser.add_argument(
+        "--profile",
+        choices=list(PROFILES),
+        default="quick",
+        help="the budget of every stage (the profiles are described above)",
+    )
     parser.add_argument("--seed", type=int, default=argparse.SUPPRESS, help="seed of every stage")
     parser.add_argument(
         "--buffer-steps",
