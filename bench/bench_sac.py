@@ -12,9 +12,10 @@ tau 0.005), learning rate 3e-4, the same torch thread count.  Two figures per li
 * updates/s: the bare gradient-update loop on a filled buffer.
 
 htssac variants (``--precisions``): ``fp32`` (the default trainer) and ``bf16`` (bf16
-autocast products).  ``--collector process`` times htssac's trainer with its environment
-stepped in a collector process (``collector = "process"``); its CPU-second figure then
-counts the learner's process only.
+autocast products).  ``--collector inline process`` times htssac's trainer both ways in
+the same run: inline (the default) and with its environment stepped in a collector
+process (``collector = "process"``), which puts the second core to work; the process
+variant's CPU-second figure counts the learner's process only.
 
 Both libraries run under the same glibc malloc settings, the ones htssac's trainer sets
 process-wide (``htssac.training.machine.keep_freed_memory``); they are set first thing.
@@ -22,6 +23,8 @@ process-wide (``htssac.training.machine.keep_freed_memory``); they are set first
 Usage::
 
     OMP_NUM_THREADS=1 PYTHONPATH=python python bench/bench_sac.py --steps 3000
+    OMP_NUM_THREADS=1 python bench/bench_sac.py --envs htssac/Laikago-v0 --precisions fp32 \
+        --collector inline process --update-every 50 --steps 3000
     OMP_NUM_THREADS=2 PYTHONPATH=python python bench/bench_sac.py --threads 2 --update-every 1
     python bench/bench_sac.py --envs Pendulum-v1 --steps 2000 --updates 1000 --json out.json
 """
@@ -50,6 +53,13 @@ def _env_kwargs(env_id: str) -> dict:
 
 # ----- htssac -------------------------------------------------------------------------------------
 VARIANTS = ("fp32", "bf16")
+
+
+def _steps_key(precision: str, collector: str, every: int) -> str:
+    """The figure's name: ``htssac_fp32_steps_per_s_every50`` inline (as before the
+    process collector existed), ``htssac_fp32_process_steps_per_s_every50`` otherwise."""
+    where = "" if collector == "inline" else f"{collector}_"
+    return f"htssac_{precision}_{where}steps_per_s_every{every}"
 
 
 @contextlib.contextmanager
@@ -160,6 +170,8 @@ def sb3_updates_per_s(env_id: str, updates: int, seed: int) -> np.ndarray:
 
 
 def main() -> None:
+    from htssac.training.config import COLLECTORS
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--envs", nargs="+", default=["Pendulum-v1", "htssac/Laikago-v0"])
     parser.add_argument("--warmup", type=int, default=500)
@@ -178,8 +190,9 @@ def main() -> None:
         help="htssac variants to time",
     )  # fmt: skip
     parser.add_argument(
-        "--collector", default="inline", choices=("inline", "process"),
-        help="where htssac's trainer steps its environment (config key collector)",
+        "--collector", nargs="+", default=["inline"], choices=COLLECTORS,
+        help="where htssac's trainer steps its environment (config key collector); "
+        "several are timed one after the other in the same run",
     )  # fmt: skip
     parser.add_argument("--json", help="also write the figures to this JSON file")
     args = parser.parse_args()
@@ -223,10 +236,11 @@ def main() -> None:
                 figures[f"htssac_{prec}_updates_per_s"] = htssac_updates_per_s(
                     env_id, args.updates, args.seed, prec
                 )
-                for every in args.update_every:
-                    figures[f"htssac_{prec}_steps_per_s_every{every}"] = htssac_steps_per_s(
-                        env_id, args.warmup, args.steps, args.seed, prec, every, args.collector
-                    )
+                for collector in args.collector:
+                    for every in args.update_every:
+                        figures[_steps_key(prec, collector, every)] = htssac_steps_per_s(
+                            env_id, args.warmup, args.steps, args.seed, prec, every, collector
+                        )
             for k, v in figures.items():
                 best[k] = np.maximum(best.get(k, 0.0), v)
         row: dict = {"env": env_id}
@@ -236,11 +250,12 @@ def main() -> None:
                 r[f"{prec}_updates_ratio"] = (
                     r[f"htssac_{prec}_updates_per_s"] / r["sb3_updates_per_s"]
                 )
-                for every in args.update_every:
-                    r[f"{prec}_steps_ratio_every{every}"] = (
-                        r[f"htssac_{prec}_steps_per_s_every{every}"]
-                        / r[f"sb3_steps_per_s_every{every}"]
-                    )
+                for collector in args.collector:
+                    for every in args.update_every:
+                        key = _steps_key(prec, collector, every)
+                        r[key.replace("htssac_", "ratio_")] = (
+                            r[key] / r[f"sb3_steps_per_s_every{every}"]
+                        )
         results.append(row)
         for clock in ("wall", "cpu"):
             r = row[clock]
@@ -251,14 +266,16 @@ def main() -> None:
                     f"{r['sb3_updates_per_s']:.1f} (x{r[f'{prec}_updates_ratio']:.2f})",
                     flush=True,
                 )
-                for every in args.update_every:
-                    print(
-                        f"    env steps/s, {every} update(s) every {every} step(s): htssac "
-                        f"{r[f'htssac_{prec}_steps_per_s_every{every}']:.1f} vs SB3 "
-                        f"{r[f'sb3_steps_per_s_every{every}']:.1f} "
-                        f"(x{r[f'{prec}_steps_ratio_every{every}']:.2f})",
-                        flush=True,
-                    )
+                for collector in args.collector:
+                    for every in args.update_every:
+                        key = _steps_key(prec, collector, every)
+                        print(
+                            f"    env steps/s, {every} update(s) every {every} step(s), "
+                            f"{collector} collector: htssac {r[key]:.1f} vs SB3 "
+                            f"{r[f'sb3_steps_per_s_every{every}']:.1f} "
+                            f"(x{r[key.replace('htssac_', 'ratio_')]:.2f})",
+                            flush=True,
+                        )
     if args.json:
         with open(args.json, "w") as fh:
             json.dump({"machine": machine, "args": vars(args), "results": results}, fh, indent=2)
