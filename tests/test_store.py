@@ -295,13 +295,15 @@ def test_a_run_another_campaign_reuses_is_adopted_not_trained(tmp_path, monkeypa
     not, and is never trained here; a run with other settings cannot stand for it."""
     import dataclasses
 
-    import htssac.experiments.report
+    import htssac.experiments.report.compare
     from htssac.experiments.sweep import plan_runs, run_sweep
 
     monkeypatch.setitem(sys.modules, "ray", None)  # nothing to train: Ray is not started
     reports = []  # the fake runs' traces are no traces: the report is only recorded
     monkeypatch.setattr(
-        htssac.experiments.report, "compare_runs", lambda runs, *a, **k: reports.append(runs)
+        htssac.experiments.report.compare,
+        "compare_runs",
+        lambda runs, *a, **k: reports.append(runs),
     )
     evaluate = {"terrains": ["flat"], "steps": 20, "episodes": 2, "checkpoint": "best"}
     source = ResultsStore(tmp_path / "methods")

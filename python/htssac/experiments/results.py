@@ -127,12 +127,13 @@ def rebuild_reports(
     store, each against its campaign's ``report_baseline``: what ``htssac sweep`` does
     at its end, for all campaigns at once.  Returns the report folders rebuilt."""
     from .campaign import CAMPAIGN_FILE, load_campaign
+    from .report import rebuild_store_report
     from .store import ResultsStore
 
     rebuilt = []
     for path in sorted(Path(root).glob(f"*/{CAMPAIGN_FILE}")):
         campaign = load_campaign(path)
-        report = ResultsStore(campaign.store).rebuild_report(campaign.report_baseline, log)
+        report = rebuild_store_report(ResultsStore(campaign.store), campaign.report_baseline, log)
         if report is not None:
             rebuilt.append(report)
     return rebuilt

@@ -36,7 +36,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -215,25 +215,6 @@ class ResultsStore:
         os.replace(tmp, dest)
         shutil.rmtree(old, ignore_errors=True)
         return dest
-
-    def rebuild_report(
-        self, baseline: str | None = None, log: Callable[[str], None] | None = print
-    ) -> Path | None:
-        """Rebuild ``report/`` from every done run (None when there is none), against
-        ``baseline`` once the store holds a run of it, else against the report's default."""
-        stored = self.run_dirs()
-        if not stored:
-            return None
-        from .report import compare_runs, read_run
-
-        if baseline not in {read_run(p).label for p in stored}:
-            if baseline is not None and log:
-                log(f"store: no run of the report's baseline {baseline!r} yet")
-            baseline = None
-        compare_runs(stored, self.report_dir, title=f"htssac: {self.root.name}", baseline=baseline)
-        if log:
-            log(f"store: {len(stored)} run(s) in {self.runs_dir}; report {self.report_dir}")
-        return self.report_dir
 
     def run_dirs(self) -> list[Path]:
         """The stored runs that are done (sorted by name): what reports are built from."""

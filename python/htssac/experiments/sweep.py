@@ -565,9 +565,11 @@ class _Sweep:
             _write_summary(self.out, self.specs, self.results)
 
     def report(self, baseline: str | None) -> None:
-        """Rebuild the store's report from every run it holds (:meth:`ResultsStore.rebuild_report`)."""
+        """Rebuild the store's report from every run it holds (:func:`rebuild_store_report`)."""
         if self.store is not None:
-            self.store.rebuild_report(baseline, self.say)
+            from .report import rebuild_store_report
+
+            rebuild_store_report(self.store, baseline, self.say)
 
 
 _SUMMARY_COLUMNS = ("run", "algo", "tag", "terrain", "seed", "outcome", "state", "step",

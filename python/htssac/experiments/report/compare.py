@@ -17,9 +17,9 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from htssac.fileio import atomic_write_json, atomic_write_text
 
@@ -27,6 +27,9 @@ from .figures import draw_figures
 from .markdown import markdown_to_html, report_markdown
 from .runs import RunInfo, eval_terrains, group_runs, read_run
 from .tables import ReportTables, choose_baseline, report_tables, write_tables
+
+if TYPE_CHECKING:
+    from ..store import ResultsStore
 
 
 def compare_runs(
@@ -88,3 +91,22 @@ def _report_data(
         "input_width": tables.input_width,
         "terrains": list(terrains),
     }
+
+
+def rebuild_store_report(
+    store: ResultsStore, baseline: str | None = None, log: Callable[[str], None] | None = print
+) -> Path | None:
+    """Rebuild ``store``'s ``report/`` from every done run (None when there is none),
+    against ``baseline`` once the store holds a run of it, else against the report's
+    default: what a sweep does at its end and ``htssac results --reports`` for all."""
+    stored = store.run_dirs()
+    if not stored:
+        return None
+    if baseline not in {read_run(p).label for p in stored}:
+        if baseline is not None and log:
+            log(f"store: no run of the report's baseline {baseline!r} yet")
+        baseline = None
+    compare_runs(stored, store.report_dir, title=f"htssac: {store.root.name}", baseline=baseline)
+    if log:
+        log(f"store: {len(stored)} run(s) in {store.runs_dir}; report {store.report_dir}")
+    return store.report_dir
