@@ -11,6 +11,12 @@ History rule (identical to what ``HistoryWrapper`` gives online): the entry of c
 where ``s_t`` is the step of ``t`` within its episode, i.e. missing past steps are the
 episode's first observation.  The next-state history is ``[next_obs_t, obs_t, obs_{t-1},
 ...]`` under the same rule.
+
+With ``privileged_dim`` > 0 (a privileged critic, :class:`~htssac.agents.SAC`) every
+transition also stores the privileged vectors of ``s`` and ``s'`` (no history: the
+current ones), sampled into :attr:`Batch.privileged` and :attr:`Batch.next_privileged`
+and saved as the arrays ``privileged`` and ``next_privileged``; without it nothing more is
+stored, sampled or saved.
 """
 
 from __future__ import annotations
@@ -19,27 +25,38 @@ import os
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 
+from htssac.checks import integer
 from htssac.fileio import require_npz
 from htssac.layout import HistoryLayout
 
 # rows gathered at once by ReplayBuffer.sample_batches (e.g. 32 batches of 256)
 _ROWS_PER_GATHER = 8192
 REPLAY_KEYS = ("obs", "act", "rew", "next_obs", "terminated", "truncated", "episode")
+PRIVILEGED_KEYS = ("privileged", "next_privileged")
+"""The replay arrays of a buffer with privileged vectors (of s and s')."""
 
 
 @dataclass
 class Batch:
-    """One sampled mini-batch (torch tensors on the agent's device)."""
+    """One sampled mini-batch (torch tensors on the agent's device); the privileged
+    vectors of s and s' are None unless the buffer stores them."""
 
     obs: torch.Tensor
     act: torch.Tensor
     rew: torch.Tensor
     next_obs: torch.Tensor
     terminated: torch.Tensor
+    privileged: torch.Tensor | None = None
+    next_privileged: torch.Tensor | None = None
+
+    def tensors(self) -> dict[str, torch.Tensor]:
+        """The fields that hold a tensor, by name."""
+        return {k: v for k, v in vars(self).items() if v is not None}
 
 
 class _Gather:
@@ -73,11 +90,13 @@ class ReplayBuffer:
         capacity: int,
         channel_names: Sequence[str] | None = None,
         device: str | torch.device = "cpu",
+        privileged_dim: int = 0,
     ) -> None:
         if capacity < 1:
             raise ValueError(f"replay capacity must be >= 1, got {capacity}")
         if obs_dim < 1 or act_dim < 1:
             raise ValueError(f"obs_dim and act_dim must be >= 1, got {obs_dim}, {act_dim}")
+        self.privileged_dim = integer("privileged_dim", privileged_dim, 0)
         self.obs_dim = int(obs_dim)
         self.act_dim = int(act_dim)
         self.capacity = int(capacity)
@@ -101,6 +120,11 @@ class ReplayBuffer:
         self.episode = np.zeros(n, dtype=np.int64)
         self.step = np.zeros(n, dtype=np.int64)  # step within the episode (0 = first)
         self.index = np.zeros(n, dtype=np.int64)  # global step index of the transition
+        # the privileged vectors of s and s' (0 columns, never read, when not stored)
+        self.privileged = np.zeros(
+            (n if self.privileged_dim else 0, self.privileged_dim), np.float32
+        )
+        self.next_privileged = np.zeros_like(self.privileged)
         self._views()
         self.ptr = 0  # next row to write
         self.size = 0
@@ -114,6 +138,8 @@ class ReplayBuffer:
         self._t_rew = torch.from_numpy(self.rew)
         self._t_term = torch.from_numpy(self._term_f32)
         self._t_step = torch.from_numpy(self.step)
+        self._t_privileged = torch.from_numpy(self.privileged)
+        self._t_next_privileged = torch.from_numpy(self.next_privileged)
 
     def __len__(self) -> int:
         return self.size
@@ -130,9 +156,20 @@ class ReplayBuffer:
         episode: int,
         step: int,
         index: int | None = None,
+        privileged: np.ndarray | None = None,
+        next_privileged: np.ndarray | None = None,
     ) -> None:
-        """Append one transition (``step`` = its position within ``episode``)."""
+        """Append one transition (``step`` = its position within ``episode``); a buffer
+        with ``privileged_dim`` needs the privileged vectors of s and s', one without
+        takes none."""
         i = self.ptr
+        if self.privileged_dim:
+            if privileged is None or next_privileged is None:
+                raise ValueError("this buffer stores privileged vectors: add() needs both")
+            self.privileged[i] = privileged
+            self.next_privileged[i] = next_privileged
+        elif privileged is not None or next_privileged is not None:
+            raise ValueError("this buffer stores no privileged vectors (privileged_dim=0)")
         self.obs[i] = obs
         self.act[i] = act
         self.rew[i] = rew
@@ -203,8 +240,12 @@ class ReplayBuffer:
         act = self._t_act.index_select(0, rows)
         rew = self._t_rew.index_select(0, rows)
         batch = Batch(obs, act, rew, nxt, self._t_term.index_select(0, rows))
+        if self.privileged_dim:
+            batch.privileged = self._t_privileged.index_select(0, rows)
+            batch.next_privileged = self._t_next_privileged.index_select(0, rows)
         if self.device.type != "cpu":
-            batch = Batch(*(t.to(self.device, non_blocking=True) for t in vars(batch).values()))
+            moved = {k: t.to(self.device, non_blocking=True) for k, t in batch.tensors().items()}
+            batch = Batch(**moved)
         return batch
 
     def sample_batches(self, count: int, batch_size: int, layout: HistoryLayout) -> Iterator[Batch]:
@@ -223,16 +264,17 @@ class ReplayBuffer:
         per_chunk = max(1, _ROWS_PER_GATHER // batch_size)
         while count > 0:
             n = min(count, per_chunk)
-            big = self.sample(n * batch_size, layout)
-            parts = [t.split(batch_size) for t in vars(big).values()]
-            yield from (Batch(*fields) for fields in zip(*parts, strict=True))
+            big = self.sample(n * batch_size, layout).tensors()
+            parts = [t.split(batch_size) for t in big.values()]
+            for fields in zip(*parts, strict=True):
+                yield Batch(**dict(zip(big, fields, strict=True)))
             count -= n
 
     # ----- saving ---------------------------------------------------------------------
     def arrays(self) -> dict[str, np.ndarray]:
         """The stored transitions in time order, as the replay ``.npz`` arrays."""
         order = self.time_order()
-        return {
+        arrays = {
             "obs": self.obs[order],
             "act": self.act[order],
             "rew": self.rew[order],
@@ -244,6 +286,10 @@ class ReplayBuffer:
             "index": self.index[order],
             "channel_names": np.array(self.channel_names, dtype=np.str_),
         }
+        if self.privileged_dim:
+            arrays["privileged"] = self.privileged[order]
+            arrays["next_privileged"] = self.next_privileged[order]
+        return arrays
 
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write the replay ``.npz`` atomically (temporary file, then ``os.replace``)."""
@@ -277,9 +323,15 @@ class ReplayBuffer:
             n, obs_dim = obs.shape
             act = data["act"]
             cap = int(capacity or max(n, 1))
-            buf = cls(obs_dim, act.shape[1], cap, [str(s) for s in data["channel_names"]], device)
+            privileged = _privileged_arrays(path, data, n)
+            names = [str(s) for s in data["channel_names"]]
+            dim = 0 if privileged is None else privileged[0].shape[1]
+            buf = cls(obs_dim, act.shape[1], cap, names, device, privileged_dim=dim)
             keep = slice(max(0, n - cap), n)
             m = keep.stop - keep.start
+            if privileged is not None:
+                buf.privileged[:m] = privileged[0][keep]
+                buf.next_privileged[:m] = privileged[1][keep]
             buf.obs[:m] = obs[keep]
             buf.act[:m] = act[keep]
             buf.rew[:m] = data["rew"][keep]
@@ -296,6 +348,19 @@ class ReplayBuffer:
         buf.size = m
         buf.ptr = m % cap
         return buf
+
+
+def _privileged_arrays(path: Path, data: Any, n: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """The replay file's privileged vectors of s and s' (None when it has none)."""
+    present = [k for k in PRIVILEGED_KEYS if k in data]
+    if not present:
+        return None
+    if len(present) == 1:
+        raise ValueError(f"{path}: has {present[0]!r} without its pair {list(PRIVILEGED_KEYS)}")
+    arrays = tuple(data[k] for k in PRIVILEGED_KEYS)
+    if any(a.ndim != 2 or a.shape != arrays[0].shape or len(a) != n for a in arrays):
+        raise ValueError(f"{path}: the privileged arrays must be 2-D, one row per transition")
+    return arrays
 
 
 def _steps_from_episodes(episode: np.ndarray) -> np.ndarray:

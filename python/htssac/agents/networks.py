@@ -304,6 +304,9 @@ class EnsembleCritic(nn.Module):
     The history encoder (identity for ``"flat"``) is shared by the members: it is the
     feature extractor, the members are the trunks (twin critics for SAC/TD3, ``E = 1`` for
     DDPG).  ``layer_norm``, ``dropout``, ``renorm_warmup``: see :func:`mlp`.
+    ``privileged_dim`` > 0: a privileged critic, whose trunks read the encoded history,
+    then the state's privileged vector (``privileged``, ``(B, privileged_dim)``), then the
+    action; with 0 (the default) the trunks read the history and the action alone.
     """
 
     def __init__(
@@ -316,11 +319,13 @@ class EnsembleCritic(nn.Module):
         layer_norm=False,
         dropout=0.0,
         renorm_warmup=None,
+        privileged_dim=0,
     ):
         super().__init__()
         self.encoder = make_encoder(layout, encoder)
+        self.privileged_dim = integer("privileged_dim", privileged_dim, 0)
         self.q = mlp(
-            self.encoder.out_dim + act_dim,
+            self.encoder.out_dim + self.privileged_dim + act_dim,
             hidden_sizes,
             1,
             ensemble=ensemble,
@@ -329,8 +334,18 @@ class EnsembleCritic(nn.Module):
             renorm_warmup=renorm_warmup,
         )
 
-    def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
-        x = torch.cat([self.encoder(obs), act], dim=-1)
+    def forward(
+        self, obs: torch.Tensor, act: torch.Tensor, privileged: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        if (privileged is None) != (self.privileged_dim == 0):
+            raise ValueError(
+                f"this critic reads a privileged vector of width {self.privileged_dim} "
+                f"(0: none), got {None if privileged is None else tuple(privileged.shape)}"
+            )
+        if privileged is None:
+            x = torch.cat([self.encoder(obs), act], dim=-1)
+        else:
+            x = torch.cat([self.encoder(obs), privileged, act], dim=-1)
         return self.q(x).squeeze(-1).float()
 
 

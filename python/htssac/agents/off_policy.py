@@ -28,6 +28,9 @@ class OffPolicyAgent:
     actor: torch.nn.Module
     actor_average: torch.nn.Module | None = None
     policy_average: float = 0.0
+    privileged_dim: int = 0
+    """Width of the privileged vector the critic reads beside the history (SAC's option;
+    0: none, and the batches carry none)."""
     device: torch.device
     _targets: list[tuple[list[torch.Tensor], list[torch.Tensor]]]
 

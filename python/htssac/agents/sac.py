@@ -34,6 +34,11 @@ The critic is one of :data:`~htssac.choices.CRITICS`:
 
 With ``policy_average`` the deterministic policy is an average of the actor's weights
 (:meth:`OffPolicyAgent._setup_policy_average`).
+
+``privileged_dim`` > 0 makes the critic privileged (asymmetric actor-critic): every
+``Q_i(s, ·)`` above also reads the privileged vector of ``s`` (``Batch.privileged``, of
+``s'`` in the target), while the actor reads the history alone, so the deployed policy
+needs nothing the robot cannot sense.  The equations are the same ones.
 """
 
 from __future__ import annotations
@@ -62,7 +67,8 @@ class SAC(OffPolicyAgent):
     ``critic`` (one of :data:`~htssac.choices.CRITICS`, see the module's docstring):
     ``"standard"``, ``"droq"`` (dropout rate ``critic_dropout``) or ``"crossq"`` (batch
     renormalisation with a warm-up of ``critic_renorm_warmup`` critic updates, no target
-    network: :attr:`critic_target` is None).
+    network: :attr:`critic_target` is None).  ``privileged_dim`` > 0: a privileged critic
+    (module docstring); every batch must then carry the privileged vectors.
     """
 
     def __init__(
@@ -86,6 +92,7 @@ class SAC(OffPolicyAgent):
         critic: str = "standard",
         critic_dropout: float = 0.01,
         critic_renorm_warmup: int = 100_000,
+        privileged_dim: int = 0,
     ) -> None:
         self.device, hs = check_common(
             layout, act_dim, act_low, act_high, hidden_sizes, gamma, lr, device
@@ -101,6 +108,7 @@ class SAC(OffPolicyAgent):
             self.device
         )
         self._setup_policy_average(policy_average)
+        self.privileged_dim = integer("privileged_dim", privileged_dim, 0)
         self.critic = self._build_critic(
             layout, act_dim, hs, encoder, critic, critic_layer_norm, critic_dropout,
             critic_renorm_warmup,
@@ -150,6 +158,7 @@ class SAC(OffPolicyAgent):
             options = {"layer_norm": True, "dropout": p}
         elif kind == "crossq":
             options = {"renorm_warmup": integer("critic_renorm_warmup", renorm_warmup, 0)}
+        options["privileged_dim"] = self.privileged_dim
         return EnsembleCritic(layout, act_dim, hidden_sizes, 2, encoder, **options).to(self.device)
 
     def _act(self, x: torch.Tensor, deterministic: bool) -> torch.Tensor:
@@ -163,19 +172,23 @@ class SAC(OffPolicyAgent):
         """``Q_i(s, a)`` ``(2, B)`` and the soft target ``y`` ``(B,)`` (no gradient):
         ``y = r + γ (1 − done) (min_i Q'_i(s', a') − α log π(a'|s'))``, ``a' ~ π(s')``,
         with ``Q'`` the target critics, or for CrossQ the critic itself, evaluated on
-        ``(s, a)`` and ``(s', a')`` in one pass and stopped from the gradient."""
+        ``(s, a)`` and ``(s', a')`` in one pass and stopped from the gradient (a
+        privileged critic reads the privileged vectors of s and s' beside them)."""
         with torch.no_grad(), self._amp():
             a2, logp2 = self.actor.sample(b.next_obs)
         if self.critic_target is None:
+            both = None
+            if b.privileged is not None:
+                both = torch.cat([b.privileged, b.next_privileged])
             with self._amp():
-                q_both = self.critic(torch.cat([b.obs, b.next_obs]), torch.cat([b.act, a2]))
+                q_both = self.critic(torch.cat([b.obs, b.next_obs]), torch.cat([b.act, a2]), both)
             q, q_next = q_both.chunk(2, dim=1)
             q_next = q_next.detach()
         else:
             with torch.no_grad(), self._amp():
-                q_next = self.critic_target(b.next_obs, a2)
+                q_next = self.critic_target(b.next_obs, a2, b.next_privileged)
             with self._amp():
-                q = self.critic(b.obs, b.act)
+                q = self.critic(b.obs, b.act, b.privileged)
         y = b.rew + self.gamma * (1.0 - b.terminated) * (q_next.amin(0) - alpha * logp2)
         return q, y
 
@@ -193,7 +206,7 @@ class SAC(OffPolicyAgent):
         self.critic.requires_grad_(False).train(self.critic_target is not None)
         with self._amp():
             a, logp = self.actor.sample(b.obs)
-            q_pi = self.critic(b.obs, a).amin(0)
+            q_pi = self.critic(b.obs, a, b.privileged).amin(0)
         self.critic.requires_grad_(True).train()
         pi_loss = (alpha * logp - q_pi).mean()
         loss = pi_loss

@@ -6,6 +6,8 @@ top value.  Each episode draws a terrain by ``weights`` and runs at that terrain
 level; when it ends, the level goes up one if the robot got ``promote_distance`` metres
 along the course without falling, and down one if it got less than ``demote_distance``.
 The policy stays blind: it sees the same proprioceptive channels as on one terrain.
+With ``privileged_obs`` every cell's ``info["privileged"]`` carries the episode's level
+over the top level (:data:`~htssac.envs.laikago.PRIVILEGED_NAMES`), for a privileged critic.
 
 Every (terrain, level) is a :class:`~htssac.envs.laikago.LaikagoEnv` of its own, built
 once on first use (a rebuild per episode would cost up to 1.5 s on rough ground), so a
@@ -33,7 +35,7 @@ import numpy as np
 from htssac.checks import integer, number
 from htssac.choices import CURRICULUM, TERRAIN_NAMES
 
-from .laikago import LaikagoEnv
+from .laikago import PRIVILEGED_LEVEL, LaikagoEnv
 from .options import LaikagoOptions, nominal_options
 
 DIFFICULTY: dict[str, tuple[str, float]] = {
@@ -224,7 +226,10 @@ class TerrainCurriculumEnv(gym.Env):
         return obs, reward, terminated, truncated, self._label(info)
 
     def _label(self, info: dict[str, Any]) -> dict[str, Any]:
-        info["terrain_name"], info["terrain_level"] = self._active
+        info["terrain_name"], info["terrain_level"] = terrain, level = self._active
+        if "privileged" in info:  # the cell knows its terrain, not its level
+            top = self.curriculum.level_count(terrain) - 1
+            info["privileged"][PRIVILEGED_LEVEL] = level / top if top else 0.0
         return info
 
     # ----- checkpoints: the levels and every generator, so that a resume goes on exactly

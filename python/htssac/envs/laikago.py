@@ -51,6 +51,12 @@ Conventions (docs/design.md "Laikago environment"):
   ``friction_range`` randomises it), ``added_mass`` (kg added to the base this episode, 0
   unless ``added_mass_range``), ``pushed`` (whether this step began with a push) and
   ``push_dv`` ((2,) m/s: that push's velocity change, zeros otherwise).
+* **Privileged vector** (``privileged_obs=True``, off by default): ``info["privileged"]``,
+  float32 in :data:`PRIVILEGED_NAMES` order, for a critic that sees more than the blind
+  actor: the terrain height minus the base's height at the base's y and x offsets
+  :data:`PRIVILEGED_HEIGHT_OFFSETS` along the course (the terrains' analytic
+  :meth:`~htssac.envs.terrain.Terrain.height`, no ray casts), the curriculum level in
+  [0, 1] (0 here: :mod:`htssac.envs.curriculum` sets it) and a one-hot of the terrain.
 * **Domain randomisation and pushes** (training options, all off by default:
   :mod:`htssac.envs.randomisation`): ``friction_range`` draws the foot–terrain friction
   and ``added_mass_range`` the base's added mass at every reset; ``push_interval_s`` with
@@ -79,6 +85,7 @@ from pybullet_utils import bullet_client
 
 from ..channels import CHANNEL_NAMES
 from ..checks import number
+from ..choices import TERRAIN_NAMES
 from .options import LaikagoOptions
 from .quiet import c_output_silenced
 from .randomisation import DynamicsRandomiser
@@ -102,6 +109,23 @@ foot's: the leg's tip, 2.7 cm from the toe's centre, is part of the foot."""
 
 SETTLE_STEPS = 300
 """Physics steps the robot holds the standing pose after spawning, before the saved state."""
+
+PRIVILEGED_HEIGHT_OFFSETS: tuple[float, ...] = tuple(round(0.1 * i, 1) for i in range(-2, 11))
+"""x offsets (m, along the course) from the base of the privileged vector's terrain
+heights: 0.2 m behind it to 1 m ahead, every 0.1 m."""
+
+PRIVILEGED_NAMES: tuple[str, ...] = (
+    *(f"height_{dx:+.1f}" for dx in PRIVILEGED_HEIGHT_OFFSETS),
+    "level",
+    *(f"terrain_{t}" for t in TERRAIN_NAMES),
+)
+"""The layout of ``info["privileged"]`` (``privileged_obs``), 18 entries: ``height_<dx>``
+is the terrain height at (base x + dx, base y) minus the base's height (m; about −0.47
+standing on flat ground); ``level`` the curriculum level over the top level (0 outside a
+curriculum); ``terrain_<name>`` a one-hot of the terrain."""
+
+PRIVILEGED_LEVEL = PRIVILEGED_NAMES.index("level")
+"""The index of ``level`` in :data:`PRIVILEGED_NAMES`."""
 
 
 class LaikagoEnv(gym.Env):
@@ -129,7 +153,8 @@ class LaikagoEnv(gym.Env):
     ``friction_range`` (low, high: the foot–terrain friction drawn at every reset),
     ``added_mass_range`` (low, high kg added to the base at every reset),
     ``push_interval_s`` with ``push_velocity`` (s, m/s: a random horizontal push of the
-    base at that interval), see :mod:`htssac.envs.randomisation`.
+    base at that interval), see :mod:`htssac.envs.randomisation`; ``privileged_obs``
+    (False: ``info["privileged"]``, the terrain ahead for a privileged critic).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 100}
@@ -173,6 +198,9 @@ class LaikagoEnv(gym.Env):
         self._stand_urdf = rs.sdk_to_urdf(self._stand_sdk)
         self._motor = MotorModel(o.kp, o.kd, rs.torque_limit_vector, o.latency_steps)
         self._randomiser = DynamicsRandomiser(o)
+        # the privileged vector's constant tail: level 0 and this terrain's one-hot
+        self._privileged_tail = np.zeros(len(PRIVILEGED_NAMES) - PRIVILEGED_LEVEL, np.float32)
+        self._privileged_tail[1 + TERRAIN_NAMES.index(o.terrain)] = 1.0
 
         # ----- simulation (built lazily on the first reset) -------------------------------
         self._client: bullet_client.BulletClient | None = None
@@ -474,7 +502,16 @@ class LaikagoEnv(gym.Env):
             "terrain_height": ground,
             "body_contact": body_contact,
         }
+        if self.options.privileged_obs:
+            info["privileged"] = self._privileged(pos)
         return obs.astype(np.float32), info
+
+    def _privileged(self, pos: tuple[float, float, float]) -> np.ndarray:
+        """``info["privileged"]`` at base position ``pos`` (:data:`PRIVILEGED_NAMES`)."""
+        x, y, z = pos
+        height = self.terrain.height
+        heights = [height(x + dx, y) - z for dx in PRIVILEGED_HEIGHT_OFFSETS]
+        return np.concatenate([np.asarray(heights, np.float32), self._privileged_tail])
 
     def _ground_contacts(self, robot: int) -> tuple[list[float], bool]:
         """Per leg, whether its foot touches the terrain, and whether anything else does.

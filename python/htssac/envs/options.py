@@ -109,6 +109,7 @@ class LaikagoOptions:
     added_mass_range: tuple[float, float] | None = None
     push_interval_s: float | None = None
     push_velocity: float | None = None
+    privileged_obs: bool = False
 
     def __post_init__(self) -> None:
         def put(name: str, value: Any) -> None:
@@ -149,6 +150,9 @@ class LaikagoOptions:
         put("render_height", integer("render_height", self.render_height, 16))
         put("solver_iterations", integer("solver_iterations", self.solver_iterations, 1))
         self._check_randomisation()
+        if not isinstance(self.privileged_obs, (bool, np.bool_)):
+            raise ValueError(f"privileged_obs must be true or false, got {self.privileged_obs!r}")
+        put("privileged_obs", bool(self.privileged_obs))
 
     # ----- the checks, one per group of options ------------------------------------------
     def _check_terrain_and_robot(self) -> None:

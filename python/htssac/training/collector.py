@@ -66,9 +66,15 @@ in the first one) before the learner gives up; a dead collector is noticed at on
 _POLL_S = 0.2  # how often a waiting learner checks that the collector still lives
 _STOP_S = 5.0  # how long a stopping collector may take before it is terminated
 
-Transition = tuple[np.ndarray, np.ndarray, float, np.ndarray, bool, bool]
-"""``(obs, act, rew, next_obs, terminated, truncated)``, raw observations."""
-_FIELDS = ("obs", "act", "rew", "next_obs", "terminated", "truncated")
+Transition = tuple[
+    np.ndarray, np.ndarray, float, np.ndarray, bool, bool, np.ndarray | None, np.ndarray | None
+]
+"""``(obs, act, rew, next_obs, terminated, truncated, privileged, next_privileged)``, raw
+observations; the privileged vectors of s and s' are None unless a privileged critic
+asks for them (``privileged_critic``)."""
+_FIELDS = (
+    "obs", "act", "rew", "next_obs", "terminated", "truncated", "privileged", "next_privileged",
+)  # fmt: skip
 
 
 class CollectorError(RuntimeError):
@@ -87,7 +93,8 @@ def loop_rng(config: TrainConfig, saved: dict | None = None) -> np.random.Genera
 class EnvStepper:
     """The training environment and the behaviour policy, one step at a time: uniform
     random actions before ``start_steps``, then ``act``; a finished episode is followed
-    by a reset.  Both collectors step through this one class."""
+    by a reset.  Both collectors step through this one class.  With ``privileged`` the
+    transitions carry the environment's ``info["privileged"]`` of s and s'."""
 
     def __init__(
         self,
@@ -95,16 +102,20 @@ class EnvStepper:
         rng: np.random.Generator,
         act: Callable[[np.ndarray], np.ndarray],
         start_steps: int,
+        privileged: bool = False,
     ) -> None:
         self.env, self.rng, self.act, self.start_steps = env, rng, act, int(start_steps)
         self.low, self.high = env.action_space.low, env.action_space.high
+        self.privileged = bool(privileged)
         self.x: np.ndarray | None = None
         self.obs: np.ndarray | None = None
+        self.priv: np.ndarray | None = None  # the current state's privileged vector
 
     def start(self, seed: int, env_state: dict | None) -> None:
         """The first reset (:func:`start_env`: seeded, or continued from a checkpoint)."""
         self.x, info = start_env(self.env, seed, env_state)
         self.obs = info["raw_obs"]
+        self.priv = info["privileged"] if self.privileged else None
 
     def step(self, step: int) -> Transition:
         """Act at global step ``step`` and step the environment."""
@@ -114,12 +125,14 @@ class EnvStepper:
             a = self.act(self.x)
         x2, r, term, trunc, info = self.env.step(a)
         obs, next_obs = self.obs, info["raw_obs"]
+        priv, next_priv = self.priv, (info["privileged"] if self.privileged else None)
         if term or trunc:
             self.x, info = self.env.reset()
             self.obs = info["raw_obs"]
+            self.priv = info["privileged"] if self.privileged else None
         else:
-            self.x, self.obs = x2, next_obs
-        return obs, a, r, next_obs, term, trunc
+            self.x, self.obs, self.priv = x2, next_obs, next_priv
+        return obs, a, r, next_obs, term, trunc, priv, next_priv
 
     def state(self) -> dict[str, Any]:
         """The generators a checkpoint keeps: the loop's and the environment's."""
@@ -134,7 +147,9 @@ class InlineCollector:
         config = setup.config
         self.env_view = setup.env  # what the epochs read the curriculum level from
         rng = loop_rng(config, state["loop_rng"] if state else None)
-        self._stepper = EnvStepper(setup.env, rng, agent.act, config.start_steps)
+        self._stepper = EnvStepper(
+            setup.env, rng, agent.act, config.start_steps, config.privileged_critic
+        )
         self._seed, self._env_state = config.seed, state.get("env_rng") if state else None
 
     def start(self, step: int) -> None:
@@ -225,7 +240,11 @@ class ProcessCollector:
         b = self._block
         self.env_view.mean_level = float(b["level"][i])
         term, trunc = bool(b["terminated"][i]), bool(b["truncated"][i])
-        return b["obs"][i], b["act"][i], float(b["rew"][i]), b["next_obs"][i], term, trunc
+        priv = next_priv = None
+        if "privileged" in b:
+            priv, next_priv = b["privileged"][i], b["next_privileged"][i]
+        obs, act, rew, next_obs = b["obs"][i], b["act"][i], float(b["rew"][i]), b["next_obs"][i]
+        return obs, act, rew, next_obs, term, trunc, priv, next_priv
 
     def state(self, step: int) -> dict[str, Any]:
         """The collector's generators right after step ``step`` (sent with its block)."""
@@ -350,7 +369,9 @@ class _Worker:
         self.agent = build_agent(config, layout, self.env.action_space, torch.device("cpu"))
         _seed_collector(config.seed, spec["collector_rng"])
         rng = loop_rng(config, spec["loop_rng"])
-        self.stepper = EnvStepper(self.env, rng, self.agent.act, config.start_steps)
+        self.stepper = EnvStepper(
+            self.env, rng, self.agent.act, config.start_steps, config.privileged_critic
+        )
         self.stepper.start(config.seed, spec["env_rng"])
 
     def collect(self, start: int, stop: int, weights: dict[str, np.ndarray]) -> dict[str, Any]:
@@ -368,11 +389,16 @@ class _Worker:
             "truncated": np.zeros(n, bool),
             "level": np.zeros(n, np.float64),
         }
+        if self.stepper.privileged:
+            width = len(self.stepper.priv)
+            out["privileged"] = np.zeros((n, width), np.float32)
+            out["next_privileged"] = np.zeros((n, width), np.float32)
         snapshots = {}
         for i, step in enumerate(range(start, stop)):
             transition = self.stepper.step(step)
             for key, value in zip(_FIELDS, transition, strict=True):
-                out[key][i] = value
+                if value is not None:  # the privileged vectors, when not collected
+                    out[key][i] = value
             out["level"][i] = curriculum_level(env)
             if checkpoint_due(self.config, step + 1):
                 snapshots[step + 1] = {**self.stepper.state(), "collector_rng": _rng_snapshot()}

@@ -121,6 +121,10 @@ class TrainConfig:
     # crossq: critic updates during which BatchRenorm is plain batch norm (then r_max = 3,
     # d_max = 5)
     critic_renorm_warmup: int = 100_000
+    # SAC family on the Laikago: the critic also reads the training environment's
+    # privileged terrain vector (info["privileged"], htssac.envs.laikago.PRIVILEGED_NAMES);
+    # the actor, evaluation and saved policies stay blind
+    privileged_critic: bool = False
     # replay agents: evaluate and save an average of the actor's weights, updated
     # θ̄ ← ρ θ̄ + (1 − ρ) θ after every update (ρ = policy_average; 0: the actor itself)
     policy_average: float = 0.0
@@ -322,6 +326,7 @@ class TrainConfig:
         if self.critic_layer_norm and self.algo not in SAC_FAMILY:
             raise ValueError(f"critic_layer_norm is a SAC option; algo is {self.algo!r}")
         self._validate_critic()
+        self._validate_privileged_critic()
         if self.algo == "hts-sac" and not self.layout:
             raise ValueError("hts-sac needs a layout: pass --layout layout.json")
         if self.layout and not Path(self.layout).is_file():
@@ -353,6 +358,21 @@ class TrainConfig:
                 f"replay_size ({self.replay_size}) must be at least batch_size ({self.batch_size})"
             )
         return self
+
+    def _validate_privileged_critic(self) -> None:
+        """A privileged critic needs SAC's critic and the Laikago's privileged vector."""
+        if not self.privileged_critic:
+            return
+        if self.algo not in SAC_FAMILY:
+            raise ValueError(
+                f"privileged_critic is an option of the SAC family {list(SAC_FAMILY)}; "
+                f"algo is {self.algo!r}"
+            )
+        if not self.is_laikago:
+            raise ValueError(
+                f"privileged_critic needs the Laikago ({ENV_ID}), whose steps carry the "
+                f"privileged terrain vector; env_id is {self.env_id!r}"
+            )
 
     def _validate_critic(self) -> None:
         """The SAC critic options: one ValueError naming the bad value."""

@@ -19,7 +19,9 @@ def make_env(config: TrainConfig, evaluation: bool = False) -> gym.Env:
     ``evaluation``: the environment of training's per-epoch evaluation: nominal (no
     friction or mass randomisation, no pushes), and for a terrain curriculum its
     evaluation version (every terrain in turn, at its evaluation size, levels fixed:
-    :mod:`htssac.envs.curriculum`)."""
+    :mod:`htssac.envs.curriculum`).  A training environment of a ``privileged_critic``
+    run carries the privileged vector (``privileged_obs``); the evaluation, which only
+    the actor acts in, does not."""
     if config.is_laikago:
         import htssac.envs  # noqa: F401  (registers htssac/Laikago-v0)
     kwargs = config.env_kwargs
@@ -29,6 +31,8 @@ def make_env(config: TrainConfig, evaluation: bool = False) -> gym.Env:
         kwargs = nominal_options(kwargs)
         if config.terrain == CURRICULUM:
             kwargs["curriculum"] = {**(kwargs.get("curriculum") or {}), "evaluate": True}
+    if config.privileged_critic and not evaluation:
+        kwargs = {**kwargs, "privileged_obs": True}
     try:
         env = gym.make(config.env_id, **kwargs)
     except gym.error.Error as exc:

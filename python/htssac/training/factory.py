@@ -36,12 +36,18 @@ def build_agent(config: TrainConfig, layout: HistoryLayout, act_space, device: t
         polyak=config.polyak, precision=config.precision, policy_average=config.policy_average
     )
     if config.algo in SAC_FAMILY:
+        privileged_dim = 0
+        if config.privileged_critic:
+            from htssac.envs.laikago import PRIVILEGED_NAMES  # imports PyBullet
+
+            privileged_dim = len(PRIVILEGED_NAMES)
         return SAC(
             layout, a_dim, low, high, alpha=config.alpha, **off_policy,
             auto_entropy=config.auto_entropy, target_entropy=config.target_entropy,
             critic_layer_norm=config.critic_layer_norm, critic=config.critic,
             critic_dropout=config.critic_dropout,
-            critic_renorm_warmup=config.critic_renorm_warmup, **common,
+            critic_renorm_warmup=config.critic_renorm_warmup,
+            privileged_dim=privileged_dim, **common,
         )  # fmt: skip
     if config.algo == "td3":
         return TD3(

@@ -40,15 +40,21 @@ def train_off_policy(setup: RunSetup) -> dict:
     )
     if finished is not None:
         return finished
+    privileged = agent.privileged_dim  # the critic's privileged vector (0: none)
     if state is None:
         buffer = ReplayBuffer(
-            len(setup.names), len(space.low), config.replay_size, setup.names, setup.device
-        )
+            len(setup.names), len(space.low), config.replay_size, setup.names, setup.device,
+            privileged_dim=privileged,
+        )  # fmt: skip
         episode = 0
     else:
-        buffer = ReplayBuffer.load(
-            out_dir / CHECKPOINT_DIR / state["buffer_file"], config.replay_size, setup.device
-        )
+        path = out_dir / CHECKPOINT_DIR / state["buffer_file"]
+        buffer = ReplayBuffer.load(path, config.replay_size, setup.device)
+        if buffer.privileged_dim != privileged:
+            raise ValueError(
+                f"{path}: holds privileged vectors of width {buffer.privileged_dim}, the "
+                f"agent's critic reads {privileged} (0: none)"
+            )
         buffer.mark_truncated_last()  # the running episode ends at the checkpoint
         episode = state["episode"] + 1
     collector = make_collector(setup, agent, state)
@@ -72,8 +78,8 @@ def train_off_policy(setup: RunSetup) -> dict:
     try:
         collector.start(step)
         while step < total:
-            obs, a, r, next_obs, term, trunc = collector.step(step)
-            buffer.add(obs, a, r, next_obs, term, trunc, episode, ep_step, step)
+            obs, a, r, next_obs, term, trunc, priv, next_priv = collector.step(step)
+            buffer.add(obs, a, r, next_obs, term, trunc, episode, ep_step, step, priv, next_priv)
             step += 1
             ep_ret += float(r)
             ep_step += 1

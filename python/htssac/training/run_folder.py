@@ -77,6 +77,7 @@ stored evaluation can be run again (``htssac evaluate RUN --recheck``)."""
 FIXED_ON_RESUME = (
     "algo", "env_id", "terrain", "env_options", "encoder", "hidden_sizes", "history", "seed",
     "critic_layer_norm", "policy_average", "critic", "critic_dropout", "critic_renorm_warmup",
+    "privileged_critic",
 )  # fmt: skip
 """What a resumed run must keep: its environment (and world seed) and its networks."""
 
