@@ -12,7 +12,13 @@ import pytest
 pytest.importorskip("pybullet")
 
 from htssac.cli import main  # noqa: E402
-from htssac.evaluation import evaluate_run  # noqa: E402
+from htssac.evaluation import (  # noqa: E402
+    check_terrain_params,
+    default_env_factory,
+    evaluate_policy,
+    evaluate_run,
+    harder_terrain_params,
+)
 from htssac.experiments.store import ResultsStore  # noqa: E402
 from htssac.training import TrainConfig, load_policy, train  # noqa: E402
 
@@ -91,6 +97,50 @@ def test_a_damaged_stored_file_is_one_line(stored_run, tmp_path, capsys, damage)
     assert main(["evaluate", str(copy), "--recheck"]) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and name in err
+
+
+def test_harder_evaluation_sizes_the_terrains_and_rechecks(stored_run, tmp_path, capsys):
+    copy = tmp_path / "copy"
+    shutil.copytree(stored_run, copy)
+    normal = (copy / "eval" / "eval.json").read_bytes()
+    args = ["evaluate", str(copy), "--terrains", "slope,rough", "--steps", "30", "--harder"]
+    assert main(args) == 0
+    harder = json.loads((copy / "eval-harder" / "eval.json").read_text())
+    assert harder["terrain_params"] == harder_terrain_params()
+    assert harder["terrain_params"]["slope"] == {"slope_deg": 15.0}
+    assert "slope_deg = 15.0" in (copy / "eval-harder" / "summary.md").read_text()
+    assert (copy / "eval" / "eval.json").read_bytes() == normal  # the evaluation stays
+    capsys.readouterr()
+    assert main(["evaluate", str(copy), "--recheck", "--harder"]) == 0
+    assert "(eval-harder/) is reproduced" in capsys.readouterr().out
+
+
+def test_the_harder_sizes_reach_the_environment(stored_run):
+    policy = load_policy(stored_run, checkpoint="stored")
+    make = default_env_factory(policy, 10, terrain_params=harder_terrain_params())
+    for terrain, params in [("slope", {"slope_deg": 15.0}), ("flat", {})]:
+        env = make(terrain, False)
+        try:
+            assert dict(env.unwrapped.options.terrain_params) == params
+        finally:
+            env.close()
+
+
+@pytest.mark.parametrize(
+    ("params", "match"),
+    [({"mud": {"depth": 1}}, "unknown terrain.*mud"), ({"slope": 15}, "slope"), ([1], "table")],
+)
+def test_bad_terrain_params_are_a_readable_error(params, match):
+    with pytest.raises(ValueError, match=match):
+        check_terrain_params(params)
+
+
+def test_terrain_params_and_an_own_env_factory_are_refused(stored_run, tmp_path):
+    policy = load_policy(stored_run, checkpoint="stored")
+    with pytest.raises(ValueError, match="env_factory"):
+        evaluate_policy(
+            policy, tmp_path, env_factory=lambda t, r: None, terrain_params={"slope": {}}
+        )
 
 
 def test_render_animates_a_stored_run_across_terrains(stored_run, tmp_path, capsys):

@@ -16,7 +16,9 @@ DESCRIPTION = (
     "PNG plots (speed curve, path, roll/pitch/yaw, foot-contact timeline, joints, energy) "
     "and optionally a GIF, and the actor it evaluated (eval/policy.pt).  A stored run (a "
     "results store's copy: no checkpoints/) is evaluated from that actor; --recheck runs "
-    "its stored evaluation again and says whether every number comes out the same."
+    "its stored evaluation again and says whether every number comes out the same.  "
+    "--harder evaluates on the harder terrains of the record (slope 15°, steps 7 cm, rough "
+    "8 cm: the curriculum's top level) into RUN_DIR/eval-harder/."
 )
 
 
@@ -50,15 +52,24 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--out (omitted: a temporary folder) and compare every summary number; exit 1 if "
         "any differs",
     )
+    parser.add_argument(
+        "--harder",
+        action="store_true",
+        help="the harder terrains (slope 15°, steps 7 cm, rough 8 cm) instead of the "
+        "evaluation sizes (10°, 4 cm, 5 cm), into RUN_DIR/eval-harder; with --recheck: "
+        "recheck that evaluation",
+    )
     parser.add_argument("--gif", action="store_true", help="also write a GIF of episode 0")
     parser.add_argument(
-        "--out", default=argparse.SUPPRESS, help="output folder (omitted: RUN_DIR/eval)"
+        "--out",
+        default=argparse.SUPPRESS,
+        help="output folder (omitted: RUN_DIR/eval, with --harder RUN_DIR/eval-harder)",
     )
 
 
 def run(args: argparse.Namespace) -> int:
-    from htssac.evaluation import evaluate_run, parse_terrains
-    from htssac.training.run_folder import CHECKPOINT_DIR
+    from htssac.evaluation import evaluate_run, harder_terrain_params, parse_terrains
+    from htssac.training.run_folder import CHECKPOINT_DIR, HARDER_EVAL_DIR
 
     if args.recheck:
         return _recheck(args)
@@ -66,6 +77,9 @@ def run(args: argparse.Namespace) -> int:
     if checkpoint is None:
         stored_only = not (Path(args.run_dir) / CHECKPOINT_DIR).is_dir()
         checkpoint = STORED if stored_only else EVAL_CHECKPOINT
+    out = getattr(args, "out", None)
+    if args.harder and out is None:
+        out = Path(args.run_dir) / HARDER_EVAL_DIR
     evaluate_run(
         args.run_dir,
         terrains=parse_terrains(args.terrains),
@@ -73,8 +87,9 @@ def run(args: argparse.Namespace) -> int:
         episodes=args.episodes,
         gif=args.gif,
         seed=args.seed,
-        out_dir=getattr(args, "out", None),
+        out_dir=out,
         checkpoint=checkpoint,
+        terrain_params=harder_terrain_params() if args.harder else None,
     )
     return 0
 
@@ -83,19 +98,23 @@ def _recheck(args: argparse.Namespace) -> int:
     import tempfile
 
     from htssac.evaluation import RECHECK_DIGITS, recheck_run
+    from htssac.training.run_folder import EVAL_DIR, HARDER_EVAL_DIR
 
     given = [f"--{k}" for k in ("checkpoint", "gif") if getattr(args, k, False)]
     if given:
         raise ValueError(f"--recheck takes the stored actor and settings; drop {', '.join(given)}")
     with tempfile.TemporaryDirectory(prefix="htssac-recheck-") as scratch:
-        differences = recheck_run(args.run_dir, getattr(args, "out", scratch))
+        evaluation = HARDER_EVAL_DIR if args.harder else EVAL_DIR
+        differences = recheck_run(
+            args.run_dir, getattr(args, "out", scratch), evaluation=evaluation
+        )
     if differences:
         print(f"recheck: {len(differences)} number(s) differ from the stored evaluation:")
         for line in differences:
             print(f"  {line}")
         return 1
     print(
-        f"recheck: the stored evaluation of {args.run_dir} is reproduced "
+        f"recheck: the stored evaluation of {args.run_dir} ({evaluation}/) is reproduced "
         f"(every summary number to {RECHECK_DIGITS} significant digits)"
     )
     return 0

@@ -40,6 +40,8 @@ from .settings import (
     EVAL_EPISODES,
     EVAL_TERRAINS,
     EnvFactory,
+    TerrainParams,
+    check_terrain_params,
     default_env_factory,
     parse_terrains,
 )
@@ -95,16 +97,24 @@ def evaluate_policy(
     gif_every: int = 4,
     meta: Mapping[str, Any] | None = None,
     log: Callable[[str], None] | None = print,
+    terrain_params: TerrainParams | None = None,
 ) -> dict[str, Any]:
     """Evaluate ``policy`` on ``terrains`` and write tables and plots into ``out_dir``.
 
     ``env_factory(terrain, render)`` makes the environment the policy acts in (default:
-    :func:`~.settings.default_env_factory`).  Episode ``i`` is reset with seed ``seed + i``.
+    :func:`~.settings.default_env_factory`, with ``terrain_params``' sizes, e.g.
+    :func:`~.settings.harder_terrain_params`; ``eval.json`` records them).  Episode ``i``
+    is reset with seed ``seed + i``.
     """
     steps = positive_int("evaluation steps", steps)
     episodes = positive_int("evaluation episodes", episodes)
     terrain_list = parse_terrains(terrains)
-    factory = env_factory or default_env_factory(policy, steps)
+    sizes = check_terrain_params(terrain_params or {})
+    if env_factory is not None and sizes:
+        raise ValueError(
+            "terrain_params size the default environment; an env_factory sizes its own"
+        )
+    factory = env_factory or default_env_factory(policy, steps, terrain_params=sizes)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     episode_rows: list[dict[str, Any]] = []
@@ -138,6 +148,7 @@ def evaluate_policy(
         "steps": int(steps),
         "episodes": int(episodes),
         "seed": int(seed),
+        **({"terrain_params": sizes} if sizes else {}),
         "dt": next(iter(traces0.values())).dt if traces0 else None,
         "speed_all_terrains": float(np.mean(speeds)) if speeds else math.nan,
         "summary": summary_rows,
@@ -178,9 +189,11 @@ def evaluate_run(
     env_factory: EnvFactory | None = None,
     log: Callable[[str], None] | None = print,
     checkpoint: str = EVAL_CHECKPOINT,
+    terrain_params: TerrainParams | None = None,
 ) -> dict[str, Any]:
     """Load the run's policy (``htssac.training.load_policy``, from its ``checkpoint``:
-    ``"latest"`` or ``"best"``) and evaluate it.
+    ``"latest"``, ``"best"``, ``"confirmed"`` or ``"stored"``) and evaluate it, on the
+    terrains' evaluation sizes or ``terrain_params``' (:func:`evaluate_policy`).
 
     Results go to ``run_dir/eval`` unless ``out_dir`` is given.
     """
@@ -205,6 +218,7 @@ def evaluate_run(
         env_factory=env_factory,
         meta=_run_meta(run, policy),
         log=log,
+        terrain_params=terrain_params,
     )
     if isinstance(policy, Policy):  # the actor evaluated, so that this can run again
         save_policy(policy, out / POLICY_FILE)
@@ -215,15 +229,19 @@ def recheck_run(
     run_dir: str | os.PathLike[str],
     out_dir: str | os.PathLike[str],
     log: Callable[[str], None] | None = print,
+    evaluation: str = EVAL_DIR,
 ) -> list[str]:
-    """Evaluate a run's stored actor (``eval/policy.pt``) again with its stored settings
-    (terrains, steps, episodes, seed of ``eval/eval.json``) into ``out_dir`` and compare
+    """Evaluate the actor a run's stored ``evaluation`` ran (``eval/policy.pt``; with
+    ``evaluation="eval-harder"`` that folder's) again with its stored settings (terrains,
+    their sizes, steps, episodes, seed of its ``eval.json``) into ``out_dir`` and compare
     every number of the summary with the stored one to
     :data:`~.summary.RECHECK_DIGITS` significant digits.  Returns the differences, one
     line each (empty: reproduced)."""
+    from htssac.training.policy import load_policy  # loads torch
+
     run = Path(run_dir)
-    stored = _read_eval_json(run / EVAL_DIR / EVAL_FILE)
-    if Path(out_dir).resolve() == (run / EVAL_DIR).resolve():
+    stored = _read_eval_json(run / evaluation / EVAL_FILE)
+    if Path(out_dir).resolve() == (run / evaluation).resolve():
         raise ValueError(f"recheck writes beside the stored evaluation, not over it: {out_dir}")
     result = evaluate_run(
         run,
@@ -232,8 +250,9 @@ def recheck_run(
         episodes=stored["episodes"],
         seed=stored.get("seed", 0),
         out_dir=out_dir,
+        policy=load_policy(run, checkpoint=STORED, stored_in=evaluation),
         log=log,
-        checkpoint=STORED,
+        terrain_params=stored.get("terrain_params"),
     )
     return summary_differences(stored["summary"], result["summary"])
 

@@ -79,15 +79,54 @@ def evaluation_settings(
     }
 
 
+TerrainParams = Mapping[str, Mapping[str, Any]]
+"""Per terrain, the terrain parameters an evaluation sets (``{"slope": {"slope_deg": 15}}``);
+a terrain left out keeps its evaluation size."""
+
+
+def harder_terrain_params() -> dict[str, dict[str, float]]:
+    """The harder terrains the project reports for the record: slope 15°, steps 7 cm, rough
+    8 cm, i.e. the curriculum's top level (:data:`htssac.envs.curriculum.DIFFICULTY`, their
+    one owner); flat has none."""
+    from htssac.envs.curriculum import DIFFICULTY  # the simulator loads only on demand
+
+    return {terrain: {name: top} for terrain, (name, top) in DIFFICULTY.items()}
+
+
+def check_terrain_params(value: Any) -> dict[str, dict[str, Any]]:
+    """``value`` as :data:`TerrainParams` (a plain copy), or a ValueError naming the
+    problem.  The parameter names and values are the environment's to check (it names
+    the valid ones when it is made)."""
+    if not isinstance(value, Mapping):
+        raise ValueError(f"terrain_params must be a table of terrain -> parameters, got {value!r}")
+    unknown = sorted(str(t) for t in value if t not in TERRAIN_NAMES)
+    if unknown:
+        raise ValueError(
+            f"terrain_params: unknown terrain(s) {unknown}; valid: {list(TERRAIN_NAMES)}"
+        )
+    out = {}
+    for terrain, params in value.items():
+        if not isinstance(params, Mapping) or not all(isinstance(k, str) for k in params):
+            raise ValueError(
+                f"terrain_params[{terrain!r}] must be a table of parameter -> value, got {params!r}"
+            )
+        out[terrain] = dict(params)
+    return out
+
+
 EnvFactory = Callable[[str, bool], Any]
 """``(terrain, render) → env``: the environment an evaluation run acts in."""
 
 
 def default_env_factory(
-    policy: Any, steps: int, env_overrides: Mapping[str, Any] | None = None
+    policy: Any,
+    steps: int,
+    env_overrides: Mapping[str, Any] | None = None,
+    terrain_params: TerrainParams | None = None,
 ) -> EnvFactory:
     """``(terrain, render) → env``: the policy's environment on ``terrain``, wrapped in
-    the policy's history layout, with ``episode_steps = steps``.
+    the policy's history layout, with ``episode_steps = steps`` and that terrain's
+    ``terrain_params`` (e.g. :func:`harder_terrain_params`).
 
     The evaluation is nominal: the training-only randomisation of the policy's
     environment (:data:`htssac.envs.options.RANDOMISATION_OPTIONS`: friction, added base
@@ -102,6 +141,7 @@ def default_env_factory(
             f"the policy was trained on {env_id!r}: this evaluation measures the Laikago "
             f"({ENV_ID}) on its terrains; pass env_factory= to evaluate another environment"
         )
+    sizes = check_terrain_params(terrain_params or {})
 
     def make(terrain: str, render: bool) -> Any:
         # imported when an environment is made: gymnasium and the simulator load only then
@@ -112,6 +152,7 @@ def default_env_factory(
 
         kwargs = nominal_options(getattr(policy, "env_kwargs", None) or {})
         kwargs.update(env_overrides or {})
+        kwargs.update(sizes.get(terrain, {}))
         kwargs["terrain"] = terrain
         kwargs["episode_steps"] = int(steps)
         if render:

@@ -168,6 +168,12 @@ def summary_markdown(
         f"(dt = {result['dt']} s). Speed = forward distance / (steps × dt), also after a fall. "
         f"Average speed over the terrains: {result['speed_all_terrains']:.3f} m/s.\n\n"
     )
+    if result.get("terrain_params"):
+        sizes = "; ".join(
+            f"{terrain}: " + ", ".join(f"{name} = {value}" for name, value in params.items())
+            for terrain, params in result["terrain_params"].items()
+        )
+        md.append(f"Terrain sizes other than the evaluation's: {sizes}.\n\n")
     md.append(f"![speed per terrain]({SPEED_BY_TERRAIN})\n\n![speed curves]({SPEED_CURVES})\n\n")
     md.append(markdown_table(rows, list(_MARKDOWN_COLUMNS)))
     for terrain in terrains:

@@ -71,20 +71,23 @@ class Policy:
 
 
 def load_policy(
-    run_dir: str | os.PathLike[str], device: str = "cpu", checkpoint: str = "latest"
+    run_dir: str | os.PathLike[str],
+    device: str = "cpu",
+    checkpoint: str = "latest",
+    stored_in: str = EVAL_DIR,
 ) -> Policy:
     """The deterministic policy of ``run_dir``'s ``checkpoint``: ``"latest"`` (the last
     checkpoint), ``"best"`` (the best evaluated epoch's, ``checkpoints/best.pt``),
     ``"confirmed"`` (the epoch ``htssac confirm`` chose, ``checkpoints/confirmed.pt``) or
     ``"stored"`` (the actor its evaluation ran, ``eval/policy.pt``: a stored run has only
-    that)."""
+    that; ``stored_in`` names another evaluation folder of the run, e.g. ``eval-harder``)."""
     run_dir = Path(run_dir)
     _check_run_folder(run_dir)
     if checkpoint == STORED:
-        path = run_dir / EVAL_DIR / POLICY_FILE
+        path = run_dir / stored_in / POLICY_FILE
         if not path.is_file():
             raise FileNotFoundError(
-                f"{run_dir} keeps no evaluated actor ({EVAL_DIR}/{POLICY_FILE}): it was "
+                f"{run_dir} keeps no evaluated actor ({stored_in}/{POLICY_FILE}): it was "
                 "evaluated before actors were stored, or never"
             )
         return _load(run_dir, path, STORED, device)

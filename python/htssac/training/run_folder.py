@@ -11,6 +11,7 @@
     RUN/checkpoints/confirmed.pt  the epoch ``htssac confirm`` chose; RUN/confirm.json why
     RUN/eval/          htssac evaluate's output   RUN/.lock         held while training
     RUN/eval/policy.pt the actor it evaluated (weights only: what a results store keeps)
+    RUN/eval-harder/   the same on the harder terrains (``htssac evaluate --harder``)
     RUN/run.json       a sweep's name for the run (algo, terrain, seed, tag)
 
 Torch-free (the checkpoint file itself is :mod:`.checkpoint`'s), so reports and sweeps
@@ -46,6 +47,7 @@ CHECKPOINTS = dict(zip(CHECKPOINT_CHOICES, (LATEST, BEST, CONFIRMED), strict=Tru
 EPOCHS_DIR = "epochs"  # under CHECKPOINT_DIR: every evaluated epoch's policy (keep_epochs)
 CONFIRM_FILE = "confirm.json"  # htssac confirm's validation scores and choice
 EVAL_DIR = "eval"
+HARDER_EVAL_DIR = "eval-harder"  # htssac evaluate --harder's output, laid out as EVAL_DIR
 EVAL_FILE = "eval.json"  # under EVAL_DIR: htssac evaluate's settings and results
 POLICY_FILE = "policy.pt"  # under EVAL_DIR: the actor htssac evaluate evaluated
 LOCK_FILE = ".lock"
