@@ -113,6 +113,9 @@ def test_harder_evaluation_sizes_the_terrains_and_rechecks(stored_run, tmp_path,
     capsys.readouterr()
     assert main(["evaluate", str(copy), "--recheck", "--harder"]) == 0
     assert "(eval-harder/) is reproduced" in capsys.readouterr().out
+    kept = ResultsStore(tmp_path / "store").publish("harder", copy)  # a store keeps it too
+    assert (kept / "eval-harder" / "policy.pt").is_file()
+    assert (kept / "eval-harder" / "slope" / "trace_ep0.npz").is_file()
 
 
 def test_the_harder_sizes_reach_the_environment(stored_run):

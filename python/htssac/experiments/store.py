@@ -7,7 +7,7 @@ checkpoints) with it.  A store keeps what outlives it::
                         confirm.json, eval/*.csv|json|md, eval/policy.pt,
                         eval/<terrain>/trace_ep0.npz (of the trace only the channels
                         the reports draw: htssac.rollout.STORED_TRACE_CHANNELS), status.json
-                        (RESULT_FILES)
+                        (RESULT_FILES); eval-harder/ likewise, where the run has one
     STORE/runs/<run>/   or, for a run reused from another campaign's store: run.json (this
                         campaign's name for it) and reference.json (where its files are)
     STORE/report/       htssac compare's report, rebuilt from STORE/runs/

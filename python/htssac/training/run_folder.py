@@ -65,8 +65,11 @@ def trace_file(episode: int) -> str:
 
 RESULT_FILES = (
     CONFIG_FILE, LAYOUT_FILE, METRICS_FILE, RUN_SPEC_FILE, MACHINES_FILE, CONFIRM_FILE,
-    f"{EVAL_DIR}/*.csv", f"{EVAL_DIR}/*.json", f"{EVAL_DIR}/*.md", f"{EVAL_DIR}/*/{trace_file(0)}",
-    f"{EVAL_DIR}/{POLICY_FILE}", STATUS_FILE,
+    *(pattern for folder in (EVAL_DIR, HARDER_EVAL_DIR) for pattern in (
+        f"{folder}/*.csv", f"{folder}/*.json", f"{folder}/*.md", f"{folder}/*/{trace_file(0)}",
+        f"{folder}/{POLICY_FILE}",
+    )),
+    STATUS_FILE,
 )  # fmt: skip
 """Glob patterns of a run's small results, the status last: what a results store keeps
 (no checkpoint, buffer, TensorBoard log or figure; every figure is rebuilt from these).
@@ -74,7 +77,8 @@ Of the evaluation traces only episode 0's per terrain, the one the plots show: t
 on four terrains would be about 10 MB a run, where every table needs only the CSVs; and
 of it a store keeps the channels its reports draw (``htssac.rollout.STORED_TRACE_CHANNELS``).  The
 evaluated actor (``eval/policy.pt``, its weights only: 0.1 to 1 MB) is kept so that a
-stored evaluation can be run again (``htssac evaluate RUN --recheck``)."""
+stored evaluation can be run again (``htssac evaluate RUN --recheck``).  The same of the
+evaluation on the harder terrains (``eval-harder/``), where a run has one."""
 
 FIXED_ON_RESUME = (
     "algo", "env_id", "terrain", "env_options", "encoder", "hidden_sizes", "history", "seed",
