@@ -75,6 +75,27 @@ def test_falls_say_where_and_how_and_body_contacts_count_steps():
     assert summarize("flat", rows[2:])["fall_causes"] == ""
 
 
+def test_a_fall_soon_after_a_foot_on_an_edge_is_counted():
+    xs = np.linspace(0, 2.0, 101)
+    caught, plain, walked = (
+        _trace(xs, np.zeros(101), np.zeros(101), steps=1000, fell=fell)
+        for fell in (True, True, False)
+    )
+    caught.edge_contact = np.r_[np.zeros(80), np.ones(2), np.zeros(19)]  # 0.19 s before
+    plain.edge_contact = np.r_[np.ones(2), np.zeros(99)]  # a second before: not this fall
+    walked.edge_contact = np.r_[np.zeros(91), np.ones(10)]  # no fall to blame it for
+    rows = [t.metrics() for t in (caught, plain, walked)]
+    assert [r["fall_after_edge"] for r in rows] == [True, False, False]
+    assert rows[0]["edge_contact_share"] == pytest.approx(0.02)
+    assert rows[2]["edge_contact_share"] == pytest.approx(0.1)
+    assert summarize("stairs", rows)["falls_after_edge"] == 1
+    assert summarize("stairs", rows)["edge_contact_share"] == pytest.approx(
+        (0.02 + 0.01 + 0.1) / 3
+    )  # index 0 is the reset
+    unrecorded = _trace(xs, np.zeros(101), np.zeros(101), steps=1000, fell=True).metrics()
+    assert unrecorded["fall_after_edge"] is False and np.isnan(unrecorded["edge_contact_share"])
+
+
 def test_yaw_and_y_metrics():
     n = 11
     yaws = np.r_[0.2, np.full(n - 1, 0.3)]  # 0.1 rad off the initial heading

@@ -20,6 +20,7 @@ from htssac.evaluation import (  # noqa: E402
     harder_terrain_params,
 )
 from htssac.experiments.store import ResultsStore  # noqa: E402
+from htssac.rollout import rollout  # noqa: E402
 from htssac.training import TrainConfig, load_policy, train  # noqa: E402
 
 
@@ -164,6 +165,22 @@ def test_render_animates_a_stored_run_across_terrains(stored_run, tmp_path, caps
 
 ROOT = Path(__file__).resolve().parents[1]
 COMMITTED = ROOT / "docs" / "experiments" / "terrain-curriculum" / "runs" / "sac-curriculum-s0"
+
+
+def test_a_foot_on_a_step_edge_is_seen_on_the_stairs_only():
+    """The committed HTS-SAC policy that crosses both stair waves: on the stairs its feet
+    touch risers or step noses now and then, on flat ground never."""
+    policy = load_policy(COMMITTED.with_name("hts-sac-curriculum-s0"), checkpoint="stored")
+    make = default_env_factory(policy, 400)
+    shares = {}
+    for terrain in ("flat", "stairs"):
+        env = make(terrain, False)
+        try:
+            shares[terrain] = rollout(env, policy, 400, terrain, 0, 0).metrics()
+        finally:
+            env.close()
+    assert shares["flat"]["edge_contact_share"] == 0.0
+    assert shares["stairs"]["edge_contact_share"] > 0.0
 
 
 def test_a_committed_run_reevaluates_to_its_stored_numbers(tmp_path):

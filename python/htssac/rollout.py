@@ -18,7 +18,11 @@ robot's state every step in a :class:`Trace`; :meth:`Trace.metrics` measures the
   fall rule ended the run (roll or pitch past the tilt limit, or the base too low);
 * ``body_contact_share``: the share of the survived steps in which anything but a foot
   (the body, a hip, a knee) touched the ground (NaN for an environment that does not
-  report ``info["body_contact"]``).
+  report ``info["body_contact"]``);
+* ``edge_contact_share``: the share of the survived steps in which a foot pressed on an
+  edge (a step's riser or nose: ``info["foot_edge_contact"]``, NaN where not reported), and
+  ``fall_after_edge``: whether a fall came within :data:`EDGE_FALL_WINDOW_S` of such a
+  contact (a foot caught on a step edge rather than a tilt from a plain step).
 
 :func:`walks` is the walking criterion on those metrics.  Training's per-epoch
 evaluation and ``htssac evaluate`` (:mod:`htssac.evaluation`) both run this rollout, so
@@ -59,7 +63,14 @@ _TRACE_PER_STEP = (
 _TRACE_SCALARS = ("fell", "dt", "steps")
 """What a trace file holds (:meth:`Trace.to_npz_bytes`, :meth:`Trace.read_npz`)."""
 
-STORED_TRACE_CHANNELS = ("position", "rpy", "contacts", "body_contact")
+EDGE_FALL_WINDOW_S = 0.3
+"""s before a fall within which a foot's edge contact counts as the fall's (``fall_after_edge``):
+about one stride at 1.5 m/s."""
+
+_CONTACT_FLAGS = ("body_contact", "edge_contact")
+"""The optional per-step 0/1 channels of a trace (NaN where the environment does not say)."""
+
+STORED_TRACE_CHANNELS = ("position", "rpy", "contacts", *_CONTACT_FLAGS)
 """What a results store keeps of a trace (``to_npz_bytes(stored=True)``): the channels its
 reports draw, in float32 (7 significant digits: 2 µm at 20 m), a tenth of the full file.
 A run's metrics were measured on the full float64 trace before it was stored; the other
@@ -93,6 +104,8 @@ class Trace:
     body_contact: np.ndarray | None = None
     """(T+1,) 1.0 where anything but a foot touched the ground, NaN where the environment
     does not say; ``None`` for a trace stored before it was recorded."""
+    edge_contact: np.ndarray | None = None
+    """(T+1,) 1.0 where a foot pressed on an edge, likewise."""
 
     @property
     def survived(self) -> int:
@@ -128,9 +141,11 @@ class Trace:
             "energy": energy,
             "power": energy / (s * self.dt),
             "return": float(self.reward.sum()),
-            "body_contact_share": self.body_contact_share(),
+            "body_contact_share": self._share(self.body_contact),
+            "edge_contact_share": self._share(self.edge_contact),
             "fall_x": distance if self.fell else math.nan,
             "fall_cause": self.fall_cause(),
+            "fall_after_edge": self.fall_after_edge(),
         }
 
     def fall_cause(self) -> str:
@@ -150,9 +165,23 @@ class Trace:
     def body_contact_share(self) -> float:
         """Share of the run's steps in which anything but a foot touched the ground (NaN
         when not recorded)."""
-        if self.body_contact is None or self.survived == 0:
+        return self._share(self.body_contact)
+
+    def fall_after_edge(self) -> bool:
+        """Whether the run fell within :data:`EDGE_FALL_WINDOW_S` of a foot's edge contact
+        (False without a fall or without edge contacts recorded)."""
+        if not self.fell or self.edge_contact is None or not math.isfinite(self.dt):
+            return False
+        window = max(1, round(EDGE_FALL_WINDOW_S / self.dt))
+        last = self.edge_contact[-window:]
+        return bool(np.nan_to_num(last).any())
+
+    def _share(self, flags: np.ndarray | None) -> float:
+        """Share of the survived steps where a per-step 0/1 channel is 1 (NaN when it was
+        not recorded)."""
+        if flags is None or self.survived == 0:
             return math.nan
-        touched = self.body_contact[1:]
+        touched = flags[1:]
         return math.nan if np.isnan(touched).any() else float(touched.mean())
 
     def speed_curve(self) -> np.ndarray:
@@ -165,7 +194,7 @@ class Trace:
     def to_npz_bytes(self, stored: bool = False) -> bytes:
         """The trace as a compressed ``.npz`` file's bytes (frames left out); ``stored``:
         only :data:`STORED_TRACE_CHANNELS`, floats as float32 (what a results store keeps)."""
-        names = [n for n in (*_TRACE_PER_STEP, "body_contact") if getattr(self, n) is not None]
+        names = [n for n in (*_TRACE_PER_STEP, *_CONTACT_FLAGS) if getattr(self, n) is not None]
         if stored:
             names = [n for n in names if n in STORED_TRACE_CHANNELS]
         arrays = {name: np.asarray(getattr(self, name)) for name in names}
@@ -207,7 +236,10 @@ class Trace:
             else:  # left out of a stored trace
                 shape = (rows, _CHANNEL_WIDTH[name]) if name in _CHANNEL_WIDTH else (rows,)
                 per_step[name] = np.full(shape, np.nan)
-        body_contact = arrays.get("body_contact")
+        flags = {
+            name: arrays[name].astype(np.float64) if name in arrays else None
+            for name in _CONTACT_FLAGS
+        }
         return cls(
             terrain=terrain,
             episode=int(episode),
@@ -215,7 +247,7 @@ class Trace:
             dt=float(arrays["dt"]),
             fell=bool(arrays["fell"]),
             **per_step,
-            body_contact=None if body_contact is None else body_contact.astype(np.float64),
+            **flags,
         )
 
 
@@ -289,6 +321,7 @@ def rollout(
         fell=fell,
         frames=frames,
         body_contact=arr["body_contact"][:, 0],
+        edge_contact=arr["foot_edge_contact"][:, 0],
     )
 
 
@@ -301,6 +334,7 @@ _INFO_KEYS = {
     "joint_velocities": 12,
     "joint_torques": 12,
     "body_contact": 1,
+    "foot_edge_contact": 1,
 }
 """The ``info`` entries a rollout records, with their widths."""
 
@@ -309,7 +343,7 @@ def _record(recs: dict[str, list[Any]], info: Mapping[str, Any]) -> None:
     for key, width in _INFO_KEYS.items():
         if key in info:
             recs[key].append(np.asarray(info[key]).reshape(-1)[:width])
-        elif key in ("base_position", "body_contact"):  # unknown, not zero
+        elif key in ("base_position", "body_contact", "foot_edge_contact"):  # unknown, not zero
             recs[key].append(np.full(width, np.nan))
         else:
             recs[key].append(np.zeros(width))

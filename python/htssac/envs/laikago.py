@@ -42,7 +42,9 @@ Conventions (docs/design.md "Laikago environment"):
   ``base_velocity`` (3,, world frame), ``rpy`` (3,), ``foot_contacts`` (4, bool: the foot, the toe
   sphere or the lower leg's tip within ``FOOT_REACH`` of the toe's centre, touches a
   terrain body with a positive normal force; the observation's contact channels are the
-  same), ``body_contact`` (bool: anything but a foot touches the terrain), ``joint_angles``,
+  same), ``body_contact`` (bool: anything but a foot touches the terrain),
+  ``foot_edge_contact`` (bool: a foot presses on a face steeper than 45°, a step's riser
+  or edge: its contact normal's vertical part is below ``EDGE_NORMAL_Z``), ``joint_angles``,
   ``joint_velocities``, ``joint_torques`` (12, SDK convention; torques of the last
   physics step), ``energy`` (Σ over joints and physics steps of |τ·q̇|·dt in this control
   step, J), ``fell`` (the fall rule above), ``x_progress`` (base x − start x),
@@ -106,6 +108,11 @@ MAX_TILT = 0.8
 FOOT_REACH = 0.05
 """How far (m) from the toe sphere's centre a contact of the lower leg still counts as the
 foot's: the leg's tip, 2.7 cm from the toe's centre, is part of the foot."""
+
+EDGE_NORMAL_Z = math.cos(math.radians(45.0))
+"""A foot contact whose normal's vertical component is below this (the face is steeper than
+45°) is on an edge: a step's riser or its nose, where a foot catches rather than stands.
+The slope's 10-15° and the treads are far above it."""
 
 SETTLE_STEPS = 300
 """Physics steps the robot holds the standing pose after spawning, before the saved state."""
@@ -456,7 +463,7 @@ class LaikagoEnv(gym.Env):
         # This reading is also the first physics step's input of the next control step.
         states = self._get_joint_states(robot, self._joints)
         self._states = states
-        contacts, body_contact = self._ground_contacts(robot)
+        contacts, body_contact, edge_contact = self._ground_contacts(robot)
         true = np.array(
             pos
             + rpy
@@ -501,6 +508,7 @@ class LaikagoEnv(gym.Env):
             "invalid_action_count": self._invalid,
             "terrain_height": ground,
             "body_contact": body_contact,
+            "foot_edge_contact": edge_contact,
         }
         if self.options.privileged_obs:
             info["privileged"] = self._privileged(pos)
@@ -513,15 +521,16 @@ class LaikagoEnv(gym.Env):
         heights = [height(x + dx, y) - z for dx in PRIVILEGED_HEIGHT_OFFSETS]
         return np.concatenate([np.asarray(heights, np.float32), self._privileged_tail])
 
-    def _ground_contacts(self, robot: int) -> tuple[list[float], bool]:
-        """Per leg, whether its foot touches the terrain, and whether anything else does.
+    def _ground_contacts(self, robot: int) -> tuple[list[float], bool, bool]:
+        """Per leg, whether its foot touches the terrain; whether anything else does; and
+        whether a foot presses on an edge (:data:`EDGE_NORMAL_Z`).
 
         A foot is the toe sphere and the tip of the lower leg, which in about a fifth of
         the steps touches the ground beside the toe or instead of it: a lower-leg contact
         within :data:`FOOT_REACH` of the toe's centre is the foot's.  Only contacts with a
         positive normal force count."""
         contacts = [0.0, 0.0, 0.0, 0.0]
-        body_contact = False
+        body_contact = edge_contact = False
         toe_index, shin_index, terrain = self._toe_index, self._shin_index, self._terrain_bodies
         for cp in self._get_contacts(bodyA=robot):
             if cp[9] <= 0.0 or cp[2] not in terrain:
@@ -538,7 +547,9 @@ class LaikagoEnv(gym.Env):
                 body_contact = True
             else:
                 contacts[i] = 1.0
-        return contacts, body_contact
+                # the normal on the terrain (B), pointing to the robot: near-horizontal on a riser
+                edge_contact = edge_contact or cp[7][2] < EDGE_NORMAL_Z
+        return contacts, body_contact, edge_contact
 
     def render(self) -> np.ndarray | None:
         """An RGB frame (H, W, 3) uint8 from a chase camera (TinyRenderer, headless)."""

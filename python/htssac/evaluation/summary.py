@@ -8,7 +8,9 @@ A terrain's summary is the mean over its episodes of each run's metric, with:
 * ``energy_per_m`` (J/m, the cost of transport: all runs' energy over all runs' forward
   distance; NaN below :data:`MIN_TRANSPORT_DISTANCE` a run);
 * ``fall_x_mean`` and ``fall_causes``: the mean forward distance at a fall, and how the
-  runs fell (``"pitch 6, height 2"``).
+  runs fell (``"pitch 6, height 2"``); ``falls_after_edge``: how many of the falls came
+  within :data:`~htssac.rollout.EDGE_FALL_WINDOW_S` of a foot on an edge (a step's riser
+  or nose).
 """
 
 from __future__ import annotations
@@ -64,8 +66,10 @@ SUMMARY_COLUMNS = [
     "energy_per_m",
     "return_mean",
     "body_contact_share",
+    "edge_contact_share",
     "fall_x_mean",
     "fall_causes",
+    "falls_after_edge",
 ]
 """The columns of ``summary.csv``, one row per terrain."""
 
@@ -90,8 +94,10 @@ EPISODE_COLUMNS = [
     "power",
     "return",
     "body_contact_share",
+    "edge_contact_share",
     "fall_x",
     "fall_cause",
+    "fall_after_edge",
 ]
 """The columns of ``episodes.csv``, one row per run."""
 
@@ -129,9 +135,10 @@ def summarize(terrain: str, rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]
         if distance >= MIN_TRANSPORT_DISTANCE * len(rows)
         else math.nan,
         "return_mean": mean("return"),
-        "body_contact_share": mean("body_contact_share")
-        if all("body_contact_share" in r for r in rows)
-        else math.nan,
+        **{
+            share: mean(share) if all(share in r for r in rows) else math.nan
+            for share in ("body_contact_share", "edge_contact_share")
+        },
         **_falls(rows),
     }
 
@@ -144,7 +151,13 @@ def _falls(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     return {
         "fall_x_mean": float(np.mean([float(r["fall_x"]) for r in fell])) if fell else math.nan,
         "fall_causes": ", ".join(f"{c} {n}" for c, n in causes.most_common()),
+        "falls_after_edge": sum(_true(r.get("fall_after_edge")) for r in fell),
     }
+
+
+def _true(value: Any) -> bool:
+    """A flag as a CSV row or JSON holds it (``True``, ``"True"``)."""
+    return value is True or str(value) == "True"
 
 
 _MARKDOWN_COLUMNS = (
