@@ -88,12 +88,15 @@ def test_a_fall_soon_after_a_foot_on_an_edge_is_counted():
     assert [r["fall_after_edge"] for r in rows] == [True, False, False]
     assert rows[0]["edge_contact_share"] == pytest.approx(0.02)
     assert rows[2]["edge_contact_share"] == pytest.approx(0.1)
+    assert rows[0]["after_edge_share"] == pytest.approx(0.21)  # steps 80-100 of 100
+    assert rows[2]["after_edge_share"] == pytest.approx(0.1)
     assert summarize("stairs", rows)["falls_after_edge"] == 1
     assert summarize("stairs", rows)["edge_contact_share"] == pytest.approx(
         (0.02 + 0.01 + 0.1) / 3
     )  # index 0 is the reset
     unrecorded = _trace(xs, np.zeros(101), np.zeros(101), steps=1000, fell=True).metrics()
     assert unrecorded["fall_after_edge"] is False and np.isnan(unrecorded["edge_contact_share"])
+    assert np.isnan(unrecorded["after_edge_share"])
 
 
 def test_yaw_and_y_metrics():

@@ -22,7 +22,9 @@ robot's state every step in a :class:`Trace`; :meth:`Trace.metrics` measures the
 * ``edge_contact_share``: the share of the survived steps in which a foot pressed on an
   edge (a step's riser or nose: ``info["foot_edge_contact"]``, NaN where not reported), and
   ``fall_after_edge``: whether a fall came within :data:`EDGE_FALL_WINDOW_S` of such a
-  contact (a foot caught on a step edge rather than a tilt from a plain step).
+  contact (a foot caught on a step edge rather than a tilt from a plain step), read
+  against ``after_edge_share``, the share of the survived steps that are that soon after
+  one (what a fall at a random step would give).
 
 :func:`walks` is the walking criterion on those metrics.  Training's per-epoch
 evaluation and ``htssac evaluate`` (:mod:`htssac.evaluation`) both run this rollout, so
@@ -143,6 +145,7 @@ class Trace:
             "return": float(self.reward.sum()),
             "body_contact_share": self._share(self.body_contact),
             "edge_contact_share": self._share(self.edge_contact),
+            "after_edge_share": self._after_edge_share(),
             "fall_x": distance if self.fell else math.nan,
             "fall_cause": self.fall_cause(),
             "fall_after_edge": self.fall_after_edge(),
@@ -170,11 +173,27 @@ class Trace:
     def fall_after_edge(self) -> bool:
         """Whether the run fell within :data:`EDGE_FALL_WINDOW_S` of a foot's edge contact
         (False without a fall or without edge contacts recorded)."""
-        if not self.fell or self.edge_contact is None or not math.isfinite(self.dt):
-            return False
+        recent = self._after_edge()
+        return bool(self.fell and recent is not None and recent.size and recent[-1])
+
+    def _after_edge(self) -> np.ndarray | None:
+        """Per survived step, whether a foot touched an edge in the
+        :data:`EDGE_FALL_WINDOW_S` up to it (None when not recorded)."""
+        if self.edge_contact is None or not math.isfinite(self.dt):
+            return None
         window = max(1, round(EDGE_FALL_WINDOW_S / self.dt))
-        last = self.edge_contact[-window:]
-        return bool(np.nan_to_num(last).any())
+        touched = np.nan_to_num(self.edge_contact[1:]) > 0
+        return np.convolve(touched, np.ones(window))[: touched.size] > 0
+
+    def _after_edge_share(self) -> float:
+        """Share of the survived steps within :data:`EDGE_FALL_WINDOW_S` after an edge
+        contact: the chance that a fall at a random step would count as after an edge,
+        against which ``fall_after_edge`` is read, a lower bound where the edges are all in one
+        part of the course (NaN when not recorded)."""
+        recent = self._after_edge()
+        if recent is None or not recent.size or np.isnan(self.edge_contact[1:]).any():
+            return math.nan
+        return float(recent.mean())
 
     def _share(self, flags: np.ndarray | None) -> float:
         """Share of the survived steps where a per-step 0/1 channel is 1 (NaN when it was

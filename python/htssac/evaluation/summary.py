@@ -10,7 +10,8 @@ A terrain's summary is the mean over its episodes of each run's metric, with:
 * ``fall_x_mean`` and ``fall_causes``: the mean forward distance at a fall, and how the
   runs fell (``"pitch 6, height 2"``); ``falls_after_edge``: how many of the falls came
   within :data:`~htssac.rollout.EDGE_FALL_WINDOW_S` of a foot on an edge (a step's riser
-  or nose).
+  or nose), against ``after_edge_share`` (the share of the time that soon after one: the
+  falls a random moment would give).
 """
 
 from __future__ import annotations
@@ -67,6 +68,7 @@ SUMMARY_COLUMNS = [
     "return_mean",
     "body_contact_share",
     "edge_contact_share",
+    "after_edge_share",
     "fall_x_mean",
     "fall_causes",
     "falls_after_edge",
@@ -95,6 +97,7 @@ EPISODE_COLUMNS = [
     "return",
     "body_contact_share",
     "edge_contact_share",
+    "after_edge_share",
     "fall_x",
     "fall_cause",
     "fall_after_edge",
@@ -137,7 +140,7 @@ def summarize(terrain: str, rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]
         "return_mean": mean("return"),
         **{
             share: mean(share) if all(share in r for r in rows) else math.nan
-            for share in ("body_contact_share", "edge_contact_share")
+            for share in ("body_contact_share", "edge_contact_share", "after_edge_share")
         },
         **_falls(rows),
     }
