@@ -181,9 +181,11 @@ class Trace:
         :data:`EDGE_FALL_WINDOW_S` up to it (None when not recorded)."""
         if self.edge_contact is None or not math.isfinite(self.dt):
             return None
+        touched = self.edge_contact[1:]
+        if np.isnan(touched).any():
+            return None
         window = max(1, round(EDGE_FALL_WINDOW_S / self.dt))
-        touched = np.nan_to_num(self.edge_contact[1:]) > 0
-        return np.convolve(touched, np.ones(window))[: touched.size] > 0
+        return np.convolve(touched > 0, np.ones(window))[: touched.size] > 0
 
     def _after_edge_share(self) -> float:
         """Share of the survived steps within :data:`EDGE_FALL_WINDOW_S` after an edge
@@ -191,9 +193,7 @@ class Trace:
         against which ``fall_after_edge`` is read, a lower bound where the edges are all in one
         part of the course (NaN when not recorded)."""
         recent = self._after_edge()
-        if recent is None or not recent.size or np.isnan(self.edge_contact[1:]).any():
-            return math.nan
-        return float(recent.mean())
+        return float(recent.mean()) if recent is not None and recent.size else math.nan
 
     def _share(self, flags: np.ndarray | None) -> float:
         """Share of the survived steps where a per-step 0/1 channel is 1 (NaN when it was

@@ -103,8 +103,8 @@ def _recheck(args: argparse.Namespace) -> int:
     given = [f"--{k}" for k in ("checkpoint", "gif") if getattr(args, k, False)]
     if given:
         raise ValueError(f"--recheck takes the stored actor and settings; drop {', '.join(given)}")
+    evaluation = HARDER_EVAL_DIR if args.harder else EVAL_DIR
     with tempfile.TemporaryDirectory(prefix="htssac-recheck-") as scratch:
-        evaluation = HARDER_EVAL_DIR if args.harder else EVAL_DIR
         differences = recheck_run(
             args.run_dir, getattr(args, "out", scratch), evaluation=evaluation
         )

@@ -154,13 +154,8 @@ def _falls(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     return {
         "fall_x_mean": float(np.mean([float(r["fall_x"]) for r in fell])) if fell else math.nan,
         "fall_causes": ", ".join(f"{c} {n}" for c, n in causes.most_common()),
-        "falls_after_edge": sum(_true(r.get("fall_after_edge")) for r in fell),
+        "falls_after_edge": sum(bool(r.get("fall_after_edge")) for r in fell),
     }
-
-
-def _true(value: Any) -> bool:
-    """A flag as a CSV row or JSON holds it (``True``, ``"True"``)."""
-    return value is True or str(value) == "True"
 
 
 _MARKDOWN_COLUMNS = (
